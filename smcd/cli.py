@@ -13,7 +13,7 @@ import logging
 import sys
 
 from . import __version__
-from .errors import ConfigError, InitError, SmcdError
+from .errors import ConfigError, InitError, MissingExtra, SmcdError
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_UNAVAILABLE, EXIT_FAULT = 0, 1, 2, 3, 4
 
@@ -40,6 +40,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except ConfigError as err:
+        if args.debug:
+            raise
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except MissingExtra as err:
         if args.debug:
             raise
         print(f"error: {err}", file=sys.stderr)

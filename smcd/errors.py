@@ -34,3 +34,18 @@ class OperationError(SmcdError):
 
 class SmcdTimeout(SmcdError, TimeoutError):
     """Something did not happen within its deadline."""
+
+
+class MissingExtra(SmcdError):
+    """An optional capability's packages are not installed (a usage error: exit 2)."""
+
+
+def require(module: str, extra: str, what: str):
+    """Import `module` of the optional extra `extra`, or say in one line how to get it."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as err:
+        raise MissingExtra(f"{what} needs the '{extra}' extra: "
+                           f"pip install 'smcd[{extra}]'") from err

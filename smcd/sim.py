@@ -12,7 +12,7 @@ import numpy as np
 
 from .config import factory
 from .config.schema import Config
-from .metrics import metrics
+from .metrics import Grid, metrics
 
 SERIES = ("t", "q", "dq", "qd", "dqd", "e", "de", "s", "tau", "tau_raw", "p_hat", "p")
 
@@ -36,9 +36,11 @@ class SimResult:
     p_hat: np.ndarray
     p: np.ndarray
     saturated_cycles: int = 0
+    grid: Grid | None = None  # the tracking error at every plant sub-step
 
     def metrics(self) -> dict[str, Any]:
-        return metrics(self.names, self.t, self.e, self.de, self.tau, self.control_period)
+        return metrics(self.names, self.t, self.e, self.de, self.tau, self.control_period,
+                       self.grid)
 
     def save_npz(self, path: Path) -> None:
         np.savez_compressed(path, names=np.array(self.names),
@@ -58,8 +60,8 @@ def with_overrides(cfg: Config, *, control_period: float | None = None,
     if duration is not None:
         data["sim"]["duration"] = duration
     if load is not None:
-        data["model"]["me"] = load
-        data["plant"]["params"]["me"] = load
+        data["model"]["load"] = load
+        data["plant"]["params"]["load"] = load
     if compensation is not None:
         data["controller"]["compensation"] = compensation
     return build_config(data)
@@ -118,6 +120,7 @@ def simulate(cfg: Config, progress=None) -> SimResult:
     step = ctrl.step
     every = max(1, n // 50)
     wire = _wire(cfg) if cfg.emulator.sim_sensor else None
+    trace = [(0.0, plant.q1, plant.q2, plant.dq1, plant.dq2)]
     for k in range(n):
         t = k * dt
         q1, q2, v1, v2 = plant.q1, plant.q2, plant.dq1, plant.dq2
@@ -139,11 +142,23 @@ def simulate(cfg: Config, progress=None) -> SimResult:
         raw[k] = ctrl.raw1, ctrl.raw2
         ph[k] = ctrl.p1, ctrl.p2
         pt[k] = p
-        plant.advance(applied, dt)
+        plant.advance(applied, dt, trace)
         if progress is not None and k % every == 0:
             progress(k / n)
     if progress is not None:
         progress(1.0)
     names = tuple(j.name for j in cfg.controller.law.joints)
     return SimResult(names, dt, t_arr, q, dq, qd, dqd, qd - q, dqd - dq, s, tau, raw, ph, pt,
-                     saturated_cycles=ctrl.saturated)
+                     saturated_cycles=ctrl.saturated,
+                     grid=_substep_grid(trace[:-1], ctrl.reference))
+
+
+def _substep_grid(trace: list[tuple[float, ...]], reference) -> Grid:
+    """The tracking error at every plant sub-step (the last sub-step ends the run and has
+    no control instant after it, so the grid spans the same time as the control rows)."""
+    a = np.array(trace)
+    a[:, 0] = np.round(a[:, 0], 12)  # k h, not k h + 1 ulp, in settle times
+    ref = [reference.sample(t) for t in a[:, 0]]
+    qd = np.array([r[0] for r in ref])
+    dqd = np.array([r[1] for r in ref])
+    return Grid(a[:, 0], qd - a[:, 1:3], dqd - a[:, 3:5], "plant sub-steps")

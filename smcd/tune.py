@@ -27,6 +27,7 @@ from .config.factory import reference
 from .config.loader import build_config
 from .config.schema import Config
 from .control.batch import BatchGains, simulate_batch
+from .errors import require
 from .tune_batch import batch_inputs
 
 JOINT_PARAMS: tuple[tuple[str, float, float, bool], ...] = (
@@ -142,8 +143,8 @@ def scenarios(cfg: Config, seed: int) -> list[Config]:
         for nominal in nominals:
             for _ in range(t.disturbances):
                 data = dataclasses.asdict(cfg)
-                data["model"]["me"] = nominal
-                data["plant"]["params"] = {**base["plant"]["params"], "me": load}
+                data["model"]["load"] = nominal
+                data["plant"]["params"] = {**base["plant"]["params"], "load": load}
                 ph = rng.uniform(0, 2 * math.pi, 2)
                 data["plant"]["disturbance"] = [
                     {"kind": "sine", "amplitude": [5.0, 3.0], "omega": [2.0, 1.0],
@@ -233,7 +234,7 @@ def tune(cfg: Config, *, seed: int = 0, budget: int | None = None,
          time_limit: float | None = None, checkpoint: Path | None = None, resume: bool = False,
          workers: int = 2, progress: Callable[[int, int, float, float], None] | None = None
          ) -> tuple[TuneState, Space]:
-    import cma
+    cma = require("cma", "tune", "smcd tune")
 
     space = Space.for_config(cfg)
     budget = budget or cfg.tune.budget
@@ -289,11 +290,11 @@ def tune(cfg: Config, *, seed: int = 0, budget: int | None = None,
 
 HELD_OUT: dict[str, tuple[str, dict[str, Any]]] = {
     "light-mismatch": ("1.25 kg payload, nominal model 2 kg, paper p + noise", {
-        "model": {"me": 2.0}, "plant": {"params": {"me": 1.25}, "disturbance": [
+        "model": {"load": 2.0}, "plant": {"params": {"load": 1.25}, "disturbance": [
             {"kind": "sine", "amplitude": [5.0, 3.0], "omega": [2.0, 1.0]},
             {"kind": "noise", "std": [1.0, 0.5], "bandwidth_hz": 5.0, "seed": 101}]}}),
     "heavy": ("2.5 kg payload (outside the search), nominal 2 kg", {
-        "model": {"me": 2.0}, "plant": {"params": {"me": 2.5}}}),
+        "model": {"load": 2.0}, "plant": {"params": {"load": 2.5}}}),
     "other-task": ("another trajectory; noise, a step at 4 s and a constant load", {
         "trajectory": {"kind": "sines", "offsets": [0.8, -0.3], "sines": [
             [{"amplitude": 0.6, "omega": 1.5}], [{"amplitude": 0.8, "omega": 2.5, "phase": 0.5}]]},
@@ -328,12 +329,9 @@ def held_out(cfg: Config, tuned: dict[str, Any], workers: int = 2) -> dict[str, 
 
 def write_report(state: TuneState, space: Space, cfg: Config, tuned: dict[str, Any],
                  results: dict[str, Any], out: Path, yaml_path: Path) -> tuple[Path, dict]:
-    import matplotlib
+    from . import plots  # selects the Agg backend; says if the extra is missing
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .plots import plot_compare
+    plt, plot_compare = plots.plt, plots.plot_compare
 
     out.mkdir(parents=True, exist_ok=True)
     h = np.array(state.history)

@@ -91,5 +91,5 @@ def _print_status(s: dict) -> None:
     for j in s["joints"]:
         print(f"  {j['name']}: q={j['q']} e={j['e']} tau={j['tau']} drive={j['drive']}")
     for f in s["faults"]:
-        print(f"  fault at {f['t']} s (cycle {f['cycle']}, in {f['state']}): {f['cause']} "
+        print(f"  fault at {f['t']} s (cycle {f['cycle']}, from {f['from']}): {f['cause']} "
               f"{f['detail']}")

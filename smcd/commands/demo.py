@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
             emulator = _emulator_summary(hil.children["emulator"].stdout())
     except ChildFailed as err:
         raise SmcdError(f"demo failed: {err}") from err
-    result = analyse(cfg, daemon_mcap, bus_mcap, stats, out / "report")
+    result = analyse(cfg, daemon_mcap, bus_mcap, stats, out / "report", truth)
     result["emulator"] = emulator
     result["files"] = {"daemon_recording": str(daemon_mcap), "bus_recording": str(bus_mcap),
                        "truth": str(truth), "report": str(out / "report" / "report.md"),
@@ -131,7 +131,7 @@ def _emulator_summary(stdout: str) -> dict[str, Any] | None:
 
 
 def analyse(cfg: Any, daemon_mcap: Path, bus_mcap: Path, stats: dict[str, Any],
-            report_dir: Path | None = None) -> dict[str, Any]:
+            report_dir: Path | None = None, truth: Path | None = None) -> dict[str, Any]:
     """`smcd report --json` of the daemon's recording plus faults, torque after the fault
     counted from the independent recording, and the daemon's loop statistics."""
     from ..hil import fault_time_ns, torque_traffic
@@ -139,7 +139,12 @@ def analyse(cfg: Any, daemon_mcap: Path, bus_mcap: Path, stats: dict[str, Any],
     from ..recorder.report import build_report, write_outputs
 
     recording = read_recording(daemon_mcap)
-    report, series = build_report(recording)
+    arrays = None
+    if truth is not None and truth.exists():
+        from ..emulator.truth import load_truth
+
+        arrays = load_truth(truth)
+    report, series = build_report(recording, truth=arrays)
     if report_dir is not None:
         write_outputs(report, recording, series, report_dir, daemon_mcap.stem)
     bus = read_recording(bus_mcap)
@@ -148,9 +153,10 @@ def analyse(cfg: Any, daemon_mcap: Path, bus_mcap: Path, stats: dict[str, Any],
     n_after, max_after = traffic.after(t_fault) if t_fault is not None else (None, None)
     result: dict[str, Any] = dict(report)
     result["report_faults"] = report["faults"]
-    result["faults"] = [{"t": f["t"], "state": f["state"],
+    result["faults"] = [{"t": f["t"], "state": f["state"], "from": f["from"],
                          "reason": f"{f['cause']}: {f['detail']}", "cause": f["cause"],
-                         "cycle": f["cycle"]} for f in stats.get("faults", [])]
+                         "cycle": f["cycle"], "wall_t": f["wall_t"]}
+                        for f in stats.get("faults", [])]
     result["max_abs_torque_after_fault"] = max_after
     result["torque_frames_after_fault"] = n_after
     s = stats["stats"]
@@ -179,7 +185,7 @@ def _print_summary(r: dict[str, Any]) -> None:
         print(joint_line(j))
     if r["faults"]:
         for f in r["faults"]:
-            print(f"FAULT at {f['t']:.3f} s (cycle {f['cycle']}, from {f['state']}): "
+            print(f"FAULT at {f['t']:.3f} s (cycle {f['cycle']}, from {f['from']}): "
                   f"{f['reason']}")
         print(f"after the fault the bus carried {r['torque_frames_after_fault']} torque "
               f"frames, max |torque| {r['max_abs_torque_after_fault']} N m")

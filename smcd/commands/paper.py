@@ -19,6 +19,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .. import plots  # noqa: F401  (the report's figures: fail now, not after the runs)
     from ..paper import claims, run_all, write_report
 
     res = run_all(workers=max(1, args.workers), progress=Progress("paper: simulations"))

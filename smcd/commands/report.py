@@ -24,6 +24,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", metavar="FILE",
                    help="take the control period from this config (merged onto the "
                    "defaults) instead of the recorded one")
+    p.add_argument("--truth", type=Path, metavar="FILE",
+                   help="the emulator's ground truth of the same run (.npz or .mcap, "
+                   "`smcd emulate --truth`): position and velocity metrics from the true arm")
     p.add_argument("--state", action="append", metavar="STATE",
                    help="use only controller cycles in this state (repeatable; default all)")
     p.set_defaults(func=run)
@@ -43,7 +46,13 @@ def run(args: argparse.Namespace) -> int:
     except OSError as err:
         print(f"error: cannot read {args.file}: {err.strerror}", file=sys.stderr)
         return 2
-    report, series = build_report(recording, config_period=period, states=args.state)
+    truth = None
+    if args.truth is not None:
+        from ..emulator.truth import load_truth
+
+        truth = load_truth(args.truth)
+    report, series = build_report(recording, config_period=period, states=args.state,
+                                  truth=truth)
     rec = report["recovery"]
     print(("" if rec["complete"] else "warning: ") + f"{args.file}: {rec['description']}",
           file=sys.stderr)
@@ -71,6 +80,9 @@ def run(args: argparse.Namespace) -> int:
     for e in f["timeline"]:
         if e["level"] in ("warning", "error", "fatal"):
             print(f"  {e['t_s']:9.3f} s  {e['level']:<7} {e['name']}: {e['message']}")
+    for x in f["latched"]:
+        print(f"  FAULT at control time {x['t']:.3f} s (cycle {x['cycle']}, from {x.get('from')}): "
+              f"{x['cause']}: {x['detail']}")
     fr = report["frames"]
     for bus, b in fr["buses"].items():
         ids = ", ".join(f"{i}: {n}" for i, n in b["by_id"].items())

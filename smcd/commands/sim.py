@@ -17,7 +17,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--control-period", type=float, metavar="S", help="control period [s]")
     p.add_argument("--duration", type=float, metavar="S", help="simulated time [s]")
     p.add_argument("--load", type=float, metavar="KG",
-                   help="mass of link 2 with its load, for plant and nominal model [kg]")
+                   help="payload on link 2 (the paper's load), for plant and nominal model [kg]")
     p.add_argument("--disturbance-compensation", choices=COMPENSATIONS,
                    help="p_hat in the law: the true p, the observer's estimate, or zero")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
@@ -29,6 +29,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..sim import simulate, with_overrides
 
+    if args.out is not None:
+        from .. import plots  # noqa: F401  (--out writes plots: fail now, not after the run)
     cfg = with_overrides(load(args), control_period=args.control_period,
                          duration=args.duration, load=args.load,
                          compensation=args.disturbance_compensation)

@@ -45,7 +45,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..errors import require
     from ..tune import held_out, loads_override, tune, tuned_config_text, write_report
+
+    require("cma", "tune", "smcd tune")
+    require("matplotlib", "plots", "smcd tune's report")
 
     cfg = load(args)
     if args.loads:

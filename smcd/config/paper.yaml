@@ -1,10 +1,11 @@
-# The paper's setup (eqs 28-31, 2 kg load): the default every other file is merged onto.
+# The paper's setup (eqs 28-31: link 2 of 1 kg with a 2 kg load, M_e = 3 kg): the default every other file is merged onto.
 model:                    # the controller's nominal model
   m1: 1.0
   l1: 1.0
   lc1: 0.5
   I1: 0.0833333333333333
-  me: 2.0                 # link 2 lumped with its load
+  m2: 1.0                 # link 2 ...
+  load: 2.0               # ... and its load: M_e = m2 + load = 3 kg
   lce: 1.0
   Ie: 0.4
   g: 9.8

@@ -26,7 +26,7 @@ class TuneWeights:
 @dataclass(frozen=True)
 class TuneCfg:
     loads: tuple[float, ...] = field(default=(1.0, 1.5, 2.0), metadata=spec(
-        0.0, doc="plant payloads (me) [kg] of the search scenarios"))
+        0.0, doc="plant payloads (load) [kg] of the search scenarios"))
     mismatch: bool = field(default=True, metadata=spec(
         doc="also score each load with the nominal model at the loads' mean"))
     disturbances: int = field(default=2, metadata=spec(1, 16, lo_open=False, hi_open=False,

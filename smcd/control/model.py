@@ -17,16 +17,25 @@ from ._meta import spec
 
 @dataclass(frozen=True, slots=True)
 class ArmParams:
-    """Physical parameters (SI). `me` is the mass of link 2 lumped with its load."""
+    """Physical parameters (SI). Link 2 and its load act as one body of mass `me` = `m2` +
+    `load` (the paper: "M_e = 3 kg and the load is 2 kg"), whose centre of mass is `lce` from
+    joint 2 and whose inertia is `Ie`; the paper keeps lce and Ie when the load changes."""
 
     m1: float = field(default=1.0, metadata=spec(0.0, doc="mass of link 1 [kg]"))
     l1: float = field(default=1.0, metadata=spec(0.0, doc="length of link 1 [m]"))
     lc1: float = field(default=0.5, metadata=spec(0.0, doc="joint 1 to centre of mass 1 [m]"))
     I1: float = field(default=1.0 / 12.0, metadata=spec(0.0, doc="inertia of link 1 [kg m^2]"))
-    me: float = field(default=2.0, metadata=spec(0.0, doc="mass of link 2 with its load [kg]"))
+    m2: float = field(default=1.0, metadata=spec(0.0, doc="mass of link 2 without its load [kg]"))
+    load: float = field(default=2.0, metadata=spec(0.0, None, lo_open=False,
+                                                   doc="payload carried by link 2 [kg]"))
     lce: float = field(default=1.0, metadata=spec(0.0, doc="joint 2 to centre of mass 2 [m]"))
     Ie: float = field(default=2.0 / 5.0, metadata=spec(0.0, doc="inertia of link 2 [kg m^2]"))
     g: float = field(default=9.8, metadata=spec(0.0, None, lo_open=False, doc="gravity [m/s^2]"))
+
+    @property
+    def me(self) -> float:
+        """Mass of link 2 with its load, M_e of the paper [kg]."""
+        return self.m2 + self.load
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,6 +82,10 @@ class ArmModel:
         """dM/dt along the motion (only q2 enters M)."""
         d = -self.e * math.sin(q[1]) * dq[1]
         return np.array([[2.0 * d, d], [d, 0.0]])
+
+    def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+        """The torque M q'' + C q' + G that moves the arm along (q, q', q'') (eq 1)."""
+        return self.M(q) @ ddq + self.C(q, dq) @ dq + self.G(q)
 
     def accel(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Forward dynamics q'' = M^-1 (tau - C q' - G), with tau including p."""

@@ -66,8 +66,10 @@ class Plant2:
             t2 -= self._fv2 * v2 + self._fc2 * math.tanh(v2 / ve)
         return self.model.accel2(q1, q2, v1, v2, t1, t2)
 
-    def advance(self, tau: Sequence[float], duration: float) -> None:
-        """Hold `tau` for `duration` (a whole number of sub-steps, rounded)."""
+    def advance(self, tau: Sequence[float], duration: float,
+                trace: list[tuple[float, float, float, float, float]] | None = None) -> None:
+        """Hold `tau` for `duration` (a whole number of sub-steps, rounded). With `trace`,
+        append (t, q1, q2, q1', q2') at the end of every sub-step: the arm between samples."""
         n = max(1, round(duration / self.substep))
         h = duration / n
         tau1, tau2 = float(tau[0]), float(tau[1])
@@ -99,6 +101,8 @@ class Plant2:
             v1 += h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
             v2 += h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
             p0 = p1
+            if trace is not None:
+                trace.append((t0 + (k0 + i + 1) * h, q1, q2, v1, v2))
         self.n_sub = k0 + n
         self.q1, self.q2, self.dq1, self.dq2 = q1, q2, v1, v2
         self.t = t0 + self.n_sub * h

@@ -637,9 +637,12 @@ class Daemon:
     def _enter_fault(self, cause: Fault, detail: str) -> None:
         was = self.state
         self.fault, self.fault_detail = cause, detail
-        self.faults.append({"t": round((time.monotonic_ns() - self._started_ns) * 1e-9, 6),
-                            "cycle": self._k, "state": was.name, "cause": cause.name,
-                            "detail": detail})
+        # t: control time (cycle x period, the emulator's plant clock in lockstep, so a
+        # `--fault ...@T` reads back near T); wall_t: seconds since the daemon started
+        self.faults.append({"t": round(self._k * self.period, 9), "cycle": self._k,
+                            "state": State.FAULT.name, "from": was.name, "cause": cause.name,
+                            "detail": detail,
+                            "wall_t": round((time.monotonic_ns() - self._started_ns) * 1e-9, 6)})
         self._set_state(State.FAULT, f"{cause.name}: {FAULT_TEXT[cause]} ({detail})",
                         logging.ERROR)
         self._steps = []

@@ -71,3 +71,24 @@ class TruthLog:
             buf = io.BytesIO()
             np.savez_compressed(buf, events=ev, **arrays)
             w.add_attachment("truth.npz", buf.getvalue(), "application/x-npz")
+
+
+def load_truth(path: str | Path) -> dict[str, np.ndarray]:
+    """The arrays of a ground-truth file (NPZ, or the `truth.npz` attachment of its MCAP)."""
+    p = Path(path)
+    if p.suffix not in SUFFIXES:
+        raise ConfigError("--truth", f"{p}: the suffix must be one of {', '.join(SUFFIXES)}")
+    try:
+        if p.suffix == ".npz":
+            with np.load(p) as z:
+                return {k: z[k] for k in z.files}
+        from mcap.reader import make_reader
+
+        with open(p, "rb") as f:
+            for att in make_reader(f).iter_attachments():
+                if att.name == "truth.npz":
+                    with np.load(io.BytesIO(att.data)) as z:
+                        return {k: z[k] for k in z.files}
+    except (OSError, ValueError) as err:
+        raise ConfigError("--truth", f"{p}: cannot read the ground truth: {err}") from err
+    raise ConfigError("--truth", f"{p}: no truth.npz attachment (not an emulator truth file)")

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from ..metrics import metrics
+from ..errors import MissingExtra
+from ..metrics import Grid, metrics
 from . import schemas as sc
 from .reader import Recording
 
@@ -255,9 +256,40 @@ def loop_section(recording: Recording, period: Period | None, mask: np.ndarray |
 
 
 # -- the report -------------------------------------------------------------------------
-def tracking(recording: Recording, period: float, states: Sequence[str] | None = None
+def truth_grid(truth: dict[str, np.ndarray], t: np.ndarray, qd: np.ndarray, dqd: np.ndarray,
+               q_measured: np.ndarray, max_shift_s: float = 2.0) -> Grid:
+    """The tracking error on the emulator's ground-truth grid: the true state against the
+    recorded reference (linear between control instants). Plant time and control time differ
+    by the cycles before the plant started, so the truth is shifted by the whole number of
+    control periods that best matches the true position to the measured one."""
+    tt, qt, dqt = truth["t"], truth["q"], truth["dq"]
+    period = float(np.median(np.diff(t)))
+    pick = np.linspace(0, t.size - 1, min(t.size, 400)).astype(int)  # enough to tell shifts
+    ts, qs = t[pick], q_measured[pick]
+    best, shift = np.inf, 0.0
+    for k in range(-int(max_shift_s / period), int(max_shift_s / period) + 1):
+        tp = ts - k * period
+        ok = (tp >= tt[0]) & (tp <= tt[-1])
+        if ok.sum() < max(2, ts.size // 2):
+            continue
+        err = np.mean([np.mean(np.abs(np.interp(tp[ok], tt, qt[:, j]) - qs[ok, j]))
+                       for j in range(qt.shape[1])])
+        if err < best:
+            best, shift = err, k * period
+    tg = tt + shift
+    keep = (tg >= t[0]) & (tg <= t[-1])
+    tg = tg[keep]
+    ref = np.column_stack([np.interp(tg, t, qd[:, j]) for j in range(qd.shape[1])])
+    dref = np.column_stack([np.interp(tg, t, dqd[:, j]) for j in range(dqd.shape[1])])
+    return Grid(tg, ref - qt[keep], dref - dqt[keep],
+                f"emulator ground truth (shifted {shift:+.6g} s to control time)")
+
+
+def tracking(recording: Recording, period: float, states: Sequence[str] | None = None,
+             truth: dict[str, np.ndarray] | None = None
              ) -> tuple[dict[str, Any], dict[str, np.ndarray], np.ndarray, int]:
-    """Metrics as `smcd sim --json`, the plot series, the row mask and skipped rows."""
+    """Metrics as `smcd sim --json`, the plot series, the row mask and skipped rows; with
+    the emulator's `truth`, position and velocity metrics come from the true arm."""
     ct = recording.controller
     if ct is None:
         raise ValueError("the recording has no controller channel")
@@ -267,8 +299,9 @@ def tracking(recording: Recording, period: float, states: Sequence[str] | None =
     skipped = int(np.count_nonzero(mask & ~finite))
     mask = mask & finite
     t = ct.cycle[mask] * period
-    m = metrics(ct.joint_names, t, e[mask], de[mask], tau[mask], period)
     qd, dqd = ct["qd"][mask], ct["qd_dot"][mask]
+    grid = None if truth is None or t.size < 2 else truth_grid(truth, t, qd, dqd, qd - e[mask])
+    m = metrics(ct.joint_names, t, e[mask], de[mask], tau[mask], period, grid)
     series = {
         "t": t, "qd": qd, "q": qd - e[mask], "dqd": dqd, "dq": dqd - de[mask],
         "e": e[mask], "de": de[mask], "s": ct["s"][mask], "tau": tau[mask],
@@ -278,7 +311,8 @@ def tracking(recording: Recording, period: float, states: Sequence[str] | None =
 
 
 def build_report(recording: Recording, *, config_period: float | None = None,
-                 states: Sequence[str] | None = None
+                 states: Sequence[str] | None = None,
+                 truth: dict[str, np.ndarray] | None = None
                  ) -> tuple[dict[str, Any], dict[str, np.ndarray] | None]:
     """The `smcd report --json` dict (JSON-safe) and the series for `plot_run` (or None)."""
     period = control_period(recording, config_period)
@@ -286,7 +320,7 @@ def build_report(recording: Recording, *, config_period: float | None = None,
     mask = None
     skipped = 0
     if recording.controller is not None and period is not None:
-        m, series, mask, skipped = tracking(recording, period.value, states)
+        m, series, mask, skipped = tracking(recording, period.value, states, truth)
         if series["t"].size == 0:
             m["tracking"] = "no controller cycles left after the --state filter"
             series = None
@@ -296,6 +330,10 @@ def build_report(recording: Recording, *, config_period: float | None = None,
         m = {"control_period_s": None, "duration_s": recording.recovery.duration_s,
              "joints": [], "tracking": NO_CONTROLLER}
     m["faults"] = faults_section(recording, state_transitions(recording))
+    daemon = recording.metadata.get(sc.METADATA_LOOP)
+    # the daemon's latched faults, on control time (cycle x period), as `smcd demo --json`
+    m["faults"]["latched"] = (_parse_value(daemon["faults"]) if daemon and "faults" in daemon
+                              else [])
     m["recovery"] = recovery_section(recording)
     m["loop"] = loop_section(recording, period, mask, skipped)
     m["frames"] = frames_section(recording)
@@ -332,20 +370,27 @@ def plot_joint_states(recording: Recording, path: Path, title: str = "") -> Path
 def write_outputs(report: Mapping[str, Any], recording: Recording,
                   series: Mapping[str, np.ndarray] | None, outdir: Path, title: str
                   ) -> list[Path]:
-    """metrics.json, the plots (as `smcd sim --out`), joint_states.png and report.md."""
-    from ..plots import plot_run
-
+    """metrics.json, the plots (as `smcd sim --out`), joint_states.png and report.md.
+    Without the `plots` extra the report says so and carries no figures."""
     outdir.mkdir(parents=True, exist_ok=True)
     (outdir / "metrics.json").write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
     paths = [outdir / "metrics.json"]
-    if series is not None:
-        names = [j["name"] for j in report["joints"]]
-        paths += plot_run(series, names, outdir, title=title)
-    js = plot_joint_states(recording, outdir / "joint_states.png", title)
-    if js is not None:
-        paths.append(js)
+    try:
+        from ..plots import plot_run
+    except MissingExtra as err:
+        logger.warning("%s: no plots in %s", err, outdir)
+        note = f"No figures: {err}."
+    else:
+        note = None
+        if series is not None:
+            names = [j["name"] for j in report["joints"]]
+            paths += plot_run(series, names, outdir, title=title)
+        js = plot_joint_states(recording, outdir / "joint_states.png", title)
+        if js is not None:
+            paths.append(js)
     md = outdir / "report.md"
-    md.write_text(markdown(report, [p.name for p in paths if p.suffix == ".png"], title))
+    text = markdown(report, [p.name for p in paths if p.suffix == ".png"], title)
+    md.write_text(text if note is None else text + "\n" + note + "\n")
     paths.append(md)
     return paths
 

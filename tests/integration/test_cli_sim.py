@@ -8,7 +8,7 @@ import pytest
 
 JOINT_KEYS = {"name", "rmse_pos", "rmse_vel", "rmse_pos_after_2s", "rmse_vel_after_2s",
               "settle_time_1e-2", "settle_time_1e-3", "peak_torque", "peak_torque_after_1s",
-              "chattering"}
+              "chattering", "torque_noise_rms", "max_abs_pos_error_after_2s"}
 
 
 def smcd(*args, check=True):
@@ -21,7 +21,9 @@ def smcd(*args, check=True):
 
 def test_sim_json_has_the_contracted_keys():
     out = json.loads(smcd("sim", "--json", "--duration", "3").stdout)
-    assert set(out) == {"control_period_s", "duration_s", "joints"}
+    assert set(out) == {"control_period_s", "duration_s", "error_grid", "joints"}
+    assert out["error_grid"]["source"] == "plant sub-steps"
+    assert out["error_grid"]["samples"] == 30000  # 3 s at the 0.1 ms sub-step
     assert out["control_period_s"] == 0.001 and out["duration_s"] == pytest.approx(3.0)
     assert [j["name"] for j in out["joints"]] == ["joint1", "joint2"]
     for j in out["joints"]:

@@ -25,16 +25,22 @@ def R(s, k1=1.0, a1=1.2, k2=1.5, a2=0.5):
     return k1 * np.abs(s) ** a1 * np.sign(s) + k2 * np.abs(s) ** a2 * np.sign(s)
 
 
+def _reaching_law_error(r, j):
+    s = r.s[:, j]
+    ds = np.diff(s) / r.control_period
+    away = np.abs(s[:-1]) > 0.05  # the reaching phase, away from the sgn switch
+    assert away.sum() > 500
+    return np.max(np.abs(ds[away] + R(s[:-1][away])) / np.maximum(1.0, np.abs(R(s[:-1][away]))))
+
+
 def test_known_p_and_exact_model_give_the_reaching_law():
-    r = run()
+    # zero-order hold: the discrete s' matches -R(s) to O(dt): a few % at 1 ms, and about
+    # half of that at 0.5 ms
+    coarse, fine = run(), run(period=5e-4)
     for j in range(2):
-        s = r.s[:, j]
-        ds = np.diff(s) / r.control_period
-        away = np.abs(s[:-1]) > 0.05  # the reaching phase, away from the sgn switch
-        assert away.sum() > 500
-        # zero-order hold over 1 ms: the discrete s' matches -R(s) to O(dt)
-        err = np.abs(ds[away] + R(s[:-1][away])) / np.maximum(1.0, np.abs(R(s[:-1][away])))
-        assert np.max(err) < 0.03, np.max(err)
+        e1, e2 = _reaching_law_error(coarse, j), _reaching_law_error(fine, j)
+        assert e1 < 0.05, e1
+        assert e2 < 0.6 * e1, (e1, e2)
 
 
 def test_lyapunov_function_decreases_away_from_the_surface():
@@ -112,10 +118,10 @@ def test_observer_estimates_a_model_error():
     """The observer sees the lumped disturbance: here the plant carries 0.5 kg more than
     the controller's model believes, and there is no external torque."""
     r = run(duration=4.0, compensation="observer",
-            plant={"params": {"me": 2.5}, "disturbance": []})
+            plant={"params": {"load": 2.5}, "disturbance": []})
     assert np.max(np.abs(r.p_hat[-1000:])) > 0.5  # it saw something
     good = r.metrics()["joints"]
     blind = run(duration=4.0, compensation="none",
-                plant={"params": {"me": 2.5}, "disturbance": []}).metrics()["joints"]
+                plant={"params": {"load": 2.5}, "disturbance": []}).metrics()["joints"]
     for g, b in zip(good, blind):
         assert g["rmse_pos_after_2s"] < b["rmse_pos_after_2s"]

@@ -1,6 +1,7 @@
 """One loader: every class of invalid config is rejected with its key's full path."""
 
 import dataclasses
+from pathlib import Path
 
 import pytest
 
@@ -44,7 +45,9 @@ BAD = [
     ({"plant": {"q0": [1.0]}}, "plant.q0", "list of 2"),
     ({"plant": {"q0": "up"}}, "plant.q0", "expected a list"),
     ({"plant": {"substep": 3e-4}}, "plant.substep", "divide"),
-    ({"plant": {"params": {"me": 0}}}, "plant.params.me", "out of range"),
+    ({"plant": {"params": {"m2": 0}}}, "plant.params.m2", "out of range"),
+    ({"plant": {"params": {"load": -1}}}, "plant.params.load", "out of range"),
+    ({"model": {"me": 3}}, "model.me", "unknown key"),
     ({"model": {"l1": -1}}, "model.l1", "out of range"),
     ({"plant": {"disturbance": [{"kind": "sine", "amplitude": [1.0]}]}},
      "plant.disturbance[0].amplitude", "expected 2"),
@@ -82,16 +85,18 @@ def test_defaults_are_the_paper_setup_and_frozen():
     assert (g[0].c1, g[1].c1, g[0].c2, g[0].a) == (0.05, 0.06, 3.0, 0.6)
     assert (g[0].k1, g[0].alpha1, g[0].k2, g[0].alpha2) == (1.0, 1.2, 1.5, 0.5)
     assert cfg.plant.q0 == (0.5, -1.5) and cfg.plant.dq0 == (-1.0, 0.8)
-    assert cfg.model.me == 2.0 and cfg.controller.period == 1e-3
+    # "the second joint and the load ... M_e = 3 kg and the load is 2 kg"
+    assert (cfg.model.m2, cfg.model.load, cfg.model.me) == (1.0, 2.0, 3.0)
+    assert cfg.controller.period == 1e-3
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.controller.period = 0.01  # type: ignore[misc]
 
 
 def test_plant_params_default_to_the_model_key_by_key(tmp_path):
     f = tmp_path / "c.yaml"
-    f.write_text("model: {me: 1.5}\nplant: {params: {Ie: 0.5}}\n")
+    f.write_text("model: {load: 1.5}\nplant: {params: {Ie: 0.5}}\n")
     cfg = load_config(f)
-    assert cfg.plant.params.me == 1.5 and cfg.plant.params.Ie == 0.5 and cfg.model.Ie == 0.4
+    assert cfg.plant.params.load == 1.5 and cfg.plant.params.Ie == 0.5 and cfg.model.Ie == 0.4
 
 
 @pytest.mark.parametrize("preset", PRESETS)
@@ -104,6 +109,35 @@ def test_presets_change_what_they_say():
     assert load_config(preset="paper-tanh").controller.law.switching == "tanh"
     assert load_config(preset="paper-tsm").controller.law.surface == "tsm"
     assert load_config(preset="paper-prl").controller.law.reaching == "prl"
-    assert load_config(preset="load-1kg").plant.params.me == 1.0
+    assert load_config(preset="load-1kg").plant.params.me == 2.0
     with pytest.raises(ConfigError, match="unknown preset"):
         load_config(preset="nope")
+
+
+# Table 1 of the paper, read from its OCR (docs/control.md says how): per load, the gains
+# (c1 of joint 1, c1 of joint 2, c2, a, alpha1, alpha2, k1, k2), the same for both joints
+# except c1; M_e = 1 kg (link 2) + the load.
+TABLE_1 = {
+    "load-1kg": (1.0, 0.05, 0.04, 2.7, 0.6, 1.2, 0.47, 0.9, 1.5),
+    "load-1.5kg": (1.5, 0.05, 0.04, 2.8, 0.6, 1.2, 0.5, 1.0, 1.5),
+    "load-2kg": (2.0, 0.05, 0.06, 3.0, 0.6, 1.2, 0.5, 1.0, 1.5),
+}
+
+
+@pytest.mark.parametrize("preset", sorted(TABLE_1))
+def test_load_presets_carry_table_1(preset):
+    import yaml
+
+    from smcd.config import loader
+
+    load, c11, c12, c2, a, alpha1, alpha2, k1, k2 = TABLE_1[preset]
+    raw = yaml.safe_load((Path(loader.__file__).parent / "presets" / f"{preset}.yaml")
+                         .read_text())
+    assert raw["model"]["load"] == load  # the YAML names the load, as the paper does
+    cfg = load_config(preset=preset)
+    for p in (cfg.model, cfg.plant.params):
+        assert (p.load, p.me) == (load, 1.0 + load)
+    j1, j2 = cfg.controller.law.joints
+    assert (j1.c1, j2.c1) == (c11, c12)
+    for j in (j1, j2):
+        assert (j.c2, j.a, j.alpha1, j.alpha2, j.k1, j.k2) == (c2, a, alpha1, alpha2, k1, k2)

@@ -16,10 +16,11 @@ torque = st.floats(-200.0, 200.0)
 
 
 def test_lumped_coefficients_from_physical_parameters():
-    # a = I1 + m1 lc1^2 + Ie + me lce^2 + me l1^2 with the paper's values and me = 2 kg
-    assert math.isclose(M0.a, 1 / 12 + 0.25 + 0.4 + 2.0 + 2.0)
-    assert math.isclose(M0.b, 0.4 + 2.0)
-    assert math.isclose(M0.e, 2.0)
+    # a = I1 + m1 lc1^2 + Ie + me lce^2 + me l1^2 with the paper's values and
+    # me = link 2 (1 kg) + its load (2 kg) = 3 kg
+    assert math.isclose(M0.a, 1 / 12 + 0.25 + 0.4 + 3.0 + 3.0)
+    assert math.isclose(M0.b, 0.4 + 3.0)
+    assert math.isclose(M0.e, 3.0)
     assert math.isclose(M0.e1, 0.5 - 1 / 12 - 1.0)
     assert math.isclose(M0.e2, 9.8)
 

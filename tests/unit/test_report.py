@@ -73,17 +73,21 @@ def assert_same_metrics(got: dict, want: dict) -> None:
                 assert a[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
 
 
+def control_instant_metrics(run) -> dict:
+    return json.loads(json.dumps(metrics(run.names, run.t, run.e, run.de, run.tau,
+                                         run.control_period)))
+
+
 def test_report_json_equals_sim_json(tmp_path, run):
     path = tmp_path / "run.mcap"
     write_run(path, run)
-    cfg = tmp_path / "c.yaml"
-    cfg.write_text(CONFIG_YAML)
-    sim = smcd("sim", "--json", "--config", str(cfg))
-    assert sim.returncode == 0, sim.stderr
     rep = smcd("report", "--json", str(path))
     assert rep.returncode == 0, rep.stderr
-    got, want = json.loads(rep.stdout), json.loads(sim.stdout)
-    assert_same_metrics(got, want)
+    got = json.loads(rep.stdout)
+    # without the ground truth the report has the control instants only: the metrics are
+    # the sim's on that grid
+    assert_same_metrics(got, control_instant_metrics(run))
+    assert got["error_grid"]["source"] == "control instants"
     assert {"control_period_s", "duration_s", "joints", "faults", "recovery", "loop",
             "frames"} <= set(got)
     assert got["recovery"]["complete"] is True
@@ -108,7 +112,7 @@ def test_period_from_timestamps_or_config_flag(tmp_path, run):
     rec = read_recording(path)
     report, _ = build_report(rec)
     assert report["loop"]["control_period_source"] == "timestamps"
-    assert_same_metrics(report, json.loads(json.dumps(run.metrics())))
+    assert_same_metrics(report, control_instant_metrics(run))
     report, _ = build_report(rec, config_period=0.002)
     assert report["loop"]["control_period_source"] == "config"
     assert report["control_period_s"] == 0.002
@@ -193,3 +197,22 @@ def test_not_a_recording_and_missing_file(tmp_path):
     assert rep.returncode == 1 and rep.stderr.startswith("error:")
     rep = smcd("report", str(tmp_path / "missing.mcap"))
     assert rep.returncode == 2 and rep.stderr.startswith("error:")
+
+
+def test_report_takes_errors_from_the_ground_truth_when_given(tmp_path, run):
+    """The emulator's truth starts at plant time 0, one period before the recording's first
+    cycle here: the report finds that shift and uses the true arm for the error metrics."""
+    path = tmp_path / "run.mcap"
+    write_run(path, run)
+    truth = tmp_path / "truth.npz"
+    # the true arm 0.2 mrad off what the daemon measured, on the plant's own clock
+    q_true = run.q + 2e-4
+    np.savez(truth, t=run.t - run.control_period, q=q_true, dq=run.dq, p=run.p, tau=run.tau)
+    rep = smcd("report", "--json", "--truth", str(truth), str(path))
+    assert rep.returncode == 0, rep.stderr
+    got = json.loads(rep.stdout)
+    assert got["error_grid"]["source"].startswith("emulator ground truth (shifted +0.001 s")
+    want = metrics(run.names, run.t, run.qd - q_true, run.de, run.tau, run.control_period)
+    assert_same_metrics(got, json.loads(json.dumps(want)))
+    assert got["joints"][0]["rmse_pos_after_2s"] != pytest.approx(
+        control_instant_metrics(run)["joints"][0]["rmse_pos_after_2s"], rel=1e-3)

@@ -52,8 +52,8 @@ def test_batch_simulator_equals_single_arm_simulator(switching, tol_e, tol_tau):
     cfgs = [
         load_config(overrides=over),
         load_config(overrides=merge(over, {
-            "model": {"me": 1.5},
-            "plant": {"params": {"me": 2.5}, "friction": {"viscous": [0.3, 0.1],
+            "model": {"load": 0.5},
+            "plant": {"params": {"load": 1.5}, "friction": {"viscous": [0.3, 0.1],
                                                           "coulomb": [0.2, 0.1]},
                       "disturbance": [{"kind": "sine", "amplitude": [5, 3], "omega": [2, 1]},
                                       {"kind": "step", "at": 1.0, "value": [3, -2]},

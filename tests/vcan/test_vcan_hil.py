@@ -100,7 +100,7 @@ def test_feedback_loss_faults_then_zero_then_no_torque_on_vcan0(vcan_channel, tm
     r = scenario(tmp_path, vcan_channel, cfg, duration=1.0, faults=("silence@0.5",))
     assert r["code"] == 4
     (f,) = r["stats"]["faults"]
-    assert f["cause"] == "FEEDBACK_TIMEOUT" and f["state"] == "RUNNING", f
+    assert f["cause"] == "FEEDBACK_TIMEOUT" and f["state"] == "FAULT" and f["from"] == "RUNNING", f
     # the last feedback on the bus answered SYNC k_last; FAULT within the timeout + 1 period
     (frames,) = r["bus"].frames.values()
     ids = frames["arbitration_id"]

@@ -1,4 +1,9 @@
-# Table 1 load variant: link 2 with a 1 kg load, for plant and nominal model alike.
-# The gains are eq (31)'s; see docs/paper.md for what is and is not reproduced.
+# Table 1, 1 kg load (M_e = 2 kg), plant and nominal model alike, with the paper's own gains
+# for that load (how the OCR of Table 1 was read: docs/control.md).
 model:
-  me: 1
+  load: 1.0
+controller:
+  law:
+    joints:
+      - {name: joint1, c1: 0.05, c2: 2.7, a: 0.6, k1: 0.9, alpha1: 1.2, k2: 1.5, alpha2: 0.47}
+      - {name: joint2, c1: 0.04, c2: 2.7, a: 0.6, k1: 0.9, alpha1: 1.2, k2: 1.5, alpha2: 0.47}
