@@ -27,6 +27,7 @@ from .config.factory import reference
 from .config.loader import build_config
 from .config.schema import Config
 from .control.batch import BatchGains, simulate_batch
+from .control.estimator import filter_and_observer
 from .errors import require
 from .tune_batch import batch_inputs
 
@@ -41,6 +42,15 @@ JOINT_PARAMS: tuple[tuple[str, float, float, bool], ...] = (
     ("alpha2", 0.05, 0.95, False),
 )
 PHI = ("phi", 1e-3, 0.5, True)
+DISTURBANCE_STD = ("disturbance_std", -1, 1e-3, 1.0, True)
+_SURFACE_GAINS = {"mtsm": ("c1", "c2", "a"), "tsm": ("c2", "a"), "linear": ("c2",)}
+_REACHING_GAINS = {"dprl": ("k1", "alpha1", "k2", "alpha2"), "prl": ("k1", "alpha2"),
+                   "constant": ("k1",), "exponential": ("k1", "k2")}
+
+
+def used_gains(surface: str, reaching: str) -> tuple[str, ...]:
+    """The joint gains a surface and reaching law read (control/sliding.py)."""
+    return _SURFACE_GAINS[surface] + _REACHING_GAINS[reaching]
 DIVERGED = 1e6
 
 
@@ -53,11 +63,17 @@ class Space:
     @classmethod
     def for_config(cls, cfg: Config) -> Space:
         p: list[tuple[str, int, float, float, bool]] = []
-        for j in range(len(cfg.controller.law.joints)):
-            p += [(n, j, lo, hi, lg) for n, lo, hi, lg in JOINT_PARAMS]
-        if cfg.controller.law.switching != "sgn":
+        law = cfg.controller.law
+        for j, jg in enumerate(law.joints):
+            # a gain the law does not read, or one set to 0 (ct-pd's k1), is not searched
+            p += [(n, j, lo, hi, lg) for n, lo, hi, lg in JOINT_PARAMS
+                  if n in used_gains(law.surface, law.reaching) and getattr(jg, n) != 0.0]
+        if law.switching != "sgn":
             p.append((PHI[0], -1, PHI[1], PHI[2], PHI[3]))
-        p.append(("observer_gain", -1, 5.0, cfg.tune.max_observer_gain, True))
+        if cfg.controller.estimator.kind == "kalman":  # the filter sets the observer gain
+            p.append(DISTURBANCE_STD)
+        else:
+            p.append(("observer_gain", -1, 5.0, cfg.tune.max_observer_gain, True))
         return cls(tuple(p))
 
     @property
@@ -90,6 +106,8 @@ class Space:
                 vals.append(getattr(law.joints[j], name))
             elif name == "phi":
                 vals.append(law.phi)
+            elif name == "disturbance_std":
+                vals.append(cfg.controller.estimator.disturbance_std)
             else:
                 vals.append(cfg.controller.observer_gain)
         return np.array(vals, dtype=float)
@@ -104,6 +122,8 @@ class Space:
                 joints[j][name] = float(v)
             elif name == "phi":
                 law["phi"] = float(v)
+            elif name == "disturbance_std":
+                ctrl["estimator"] = {"disturbance_std": float(v)}
             else:
                 ctrl["observer_gain"] = float(v)
         law["joints"] = joints
@@ -119,15 +139,24 @@ class Space:
             cols[n] = np.tile([getattr(j, n) for j in law.joints], (P, 1)).astype(float)
         phi = np.full((P, 1), law.phi)
         K = np.full(P, cfg.controller.observer_gain)
+        est = cfg.controller.estimator
+        dstd = np.full(P, est.disturbance_std)
         for i, (name, j, *_) in enumerate(self.params):
             if j >= 0:
                 cols[name][:, j] = values[:, i]
             elif name == "phi":
                 phi[:, 0] = values[:, i]
+            elif name == "disturbance_std":
+                dstd = values[:, i].copy()
             else:
                 K = values[:, i].copy()
         rep = lambda a: np.repeat(a, repeat, axis=0)  # noqa: E731
-        return BatchGains(*(rep(cols[n]) for n, *_ in JOINT_PARAMS), rep(phi), rep(K))
+        l1 = l2 = None
+        if est.kind == "kalman":  # as Controller2 derives them
+            fk = np.array([filter_and_observer(d, est.position_std, cfg.controller.period)
+                           for d in dstd])
+            l1, l2, K = rep(fk[:, :1]), rep(fk[:, 1:2]), fk[:, 2]
+        return BatchGains(*(rep(cols[n]) for n, *_ in JOINT_PARAMS), rep(phi), rep(K), l1, l2)
 
 
 def scenarios(cfg: Config, seed: int) -> list[Config]:
@@ -206,6 +235,7 @@ def evaluate(cfg: Config, space: Space, values: np.ndarray, scen: list[Config]) 
                              duration=cfg.tune.duration, surface=cfg.controller.law.surface,
                              reaching=cfg.controller.law.reaching,
                              switching=cfg.controller.law.switching, eps=cfg.controller.law.eps,
+                             delta=cfg.controller.law.delta,
                              slew_limit=cfg.controller.slew_limit,
                              compensation=cfg.controller.compensation, **tiled)
     return score(res, cfg, P, S)

@@ -11,6 +11,7 @@ from .config import factory
 from .config.schema import Config
 from .control import disturbance as dist
 from .control.batch import BatchDisturbance, BatchGains, BatchModel
+from .control.estimator import filter_and_observer
 
 
 def _sines(cfg: Config) -> tuple[list, list]:
@@ -37,6 +38,14 @@ def _sines(cfg: Config) -> tuple[list, list]:
     return terms, [step]
 
 
+def estimator_gains(cfg: Config) -> tuple[float, float, float] | None:
+    """(l1, l2, K) of the `kalman` estimator, as `Controller2` derives them; None: `drive`."""
+    e = cfg.controller.estimator
+    if e.kind != "kalman":
+        return None
+    return filter_and_observer(e.disturbance_std, e.position_std, cfg.controller.period)
+
+
 def batch_inputs(cfgs: Sequence[Config]) -> dict:
     """Keyword arguments for `simulate_batch` (besides reference/period/duration)."""
     B = len(cfgs)
@@ -53,9 +62,16 @@ def batch_inputs(cfgs: Sequence[Config]) -> dict:
     def g(name: str) -> np.ndarray:
         return np.array([[getattr(j, name) for j in c.controller.law.joints] for c in cfgs])
 
+    est = [estimator_gains(c) for c in cfgs]
+    kalman = est[0] is not None
+    if any((e is not None) != kalman for e in est):
+        raise ValueError("one batch runs one estimator kind")
     gains = BatchGains(g("c1"), g("c2"), g("a"), g("k1"), g("alpha1"), g("k2"), g("alpha2"),
                        np.array([[c.controller.law.phi] for c in cfgs]),
-                       np.array([c.controller.observer_gain for c in cfgs]))
+                       np.array([e[2] if e else c.controller.observer_gain
+                                 for c, e in zip(cfgs, est)]),
+                       np.array([[e[0]] for e in est]) if kalman else None,
+                       np.array([[e[1]] for e in est]) if kalman else None)
     return {
         "nominal": BatchModel.of([factory.nominal_model(c) for c in cfgs]),
         "true": BatchModel.of([factory.true_model(c) for c in cfgs]),

@@ -50,7 +50,9 @@ def controller(cfg: Config, ref=None) -> Controller2:
     return Controller2(nominal_model(cfg), c.law, ref if ref is not None else
                        reference(cfg.trajectory), compensation=c.compensation,
                        observer_gain=c.observer_gain, torque_limit=c.torque_limit,
-                       slew_limit=c.slew_limit, period=c.period)
+                       slew_limit=c.slew_limit, period=c.period, estimator=c.estimator.kind,
+                       disturbance_std=c.estimator.disturbance_std,
+                       position_std=c.estimator.position_std)
 
 
 def mappings(cfg: Config):

@@ -18,7 +18,7 @@ from ..errors import ConfigError
 from .schema import Config
 
 PRESETS: tuple[str, ...] = ("paper", "paper-tanh", "paper-tsm", "paper-prl",
-                            "load-1kg", "load-1.5kg", "load-2kg")
+                            "load-1kg", "load-1.5kg", "load-2kg", "ct-pd")
 
 
 def _read_yaml_text(text: str, origin: str) -> dict[str, Any]:

@@ -18,7 +18,11 @@ plant:                    # the true arm; params default to model, key by key
 controller:
   period: 1.0e-3
   compensation: observer
-  observer_gain: 200.0
+  observer_gain: 200.0     # the drive estimator's; with kalman the filter sets it (docs/control.md)
+  estimator:              # the law's joint state: a Kalman filter on the reported position
+    kind: kalman
+    disturbance_std: 0.015
+    position_std: 1.7e-6
   torque_limit: [300.0, 150.0]
   law:
     surface: mtsm
@@ -26,6 +30,7 @@ controller:
     switching: sgn
     phi: 0.05
     eps: 1.0e-4
+    delta: 0.01           # boundary layer of |s|^alpha2 (0: the paper's law exactly)
     joints:
       - {name: joint1, c1: 0.05, c2: 3.0, a: 0.6, k1: 1.0, alpha1: 1.2, k2: 1.5, alpha2: 0.5}
       - {name: joint2, c1: 0.06, c2: 3.0, a: 0.6, k1: 1.0, alpha1: 1.2, k2: 1.5, alpha2: 0.5}

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from ..control._meta import spec
+from ..control.estimator import ESTIMATORS
 from ..control.law import LawSpec
 from ..control.model import ArmParams
 from ..control.plant import Friction
@@ -78,6 +79,23 @@ class TrajectoryCfg:
 
 
 @dataclass(frozen=True)
+class EstimatorCfg:
+    """Where the law's joint state comes from (docs/control.md, "State estimation")."""
+
+    kind: str = field(default="kalman", metadata=spec(
+        choices=ESTIMATORS,
+        doc="drive: the reported position and velocity as they are; kalman: a model-based "
+            "steady-state Kalman filter on the reported position (the drive's velocity is "
+            "read once, at arming)"))
+    disturbance_std: float = field(default=0.015, metadata=spec(
+        0.0, doc="kalman: std of the change in one period of the acceleration the model "
+                 "misses [rad/s^2]; sets the filter's and the observer's bandwidth (the "
+                 "observer_gain is then the filter's)"))
+    position_std: float = field(default=1.7e-6, metadata=spec(
+        0.0, doc="kalman: std of the position measurement [rad] (resolution / sqrt(12))"))
+
+
+@dataclass(frozen=True)
 class ControllerCfg:
     period: float = field(default=1e-3, metadata=spec(0.0, 0.1, hi_open=False,
                                                       doc="control period [s]"))
@@ -90,6 +108,7 @@ class ControllerCfg:
         0.0, doc="per-joint saturation [N m]"))
     slew_limit: float | None = field(default=None, metadata=spec(
         0.0, doc="max torque rate [N m/s]; null for none"))
+    estimator: EstimatorCfg = field(default_factory=EstimatorCfg)
     law: LawSpec = field(default_factory=LawSpec)
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .estimator import kalman_step
 from .model import ArmModel
 from .sliding import Reaching, Surface
 
@@ -46,10 +47,7 @@ class BatchModel:
         return m11, m12, self.b, h1, h2, es
 
     def accel(self, q1, q2, v1, v2, t1, t2):
-        m11, m12, m22, h1, h2, _ = self.terms(q1, q2, v1, v2)
-        r1, r2 = t1 - h1, t2 - h2
-        det = m11 * m22 - m12 * m12
-        return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+        return ArmModel.accel_with(self.terms(q1, q2, v1, v2), t1, t2)
 
 
 @dataclass(frozen=True)
@@ -80,6 +78,10 @@ class BatchGains:
     alpha2: np.ndarray
     phi: np.ndarray
     observer_gain: np.ndarray
+    # the `kalman` estimator's (l1, l2) per arm (B, 1) (`estimator.kalman_gains`); None: the
+    # law sees the measurement as it is (`drive`)
+    filter_l1: np.ndarray | None = None
+    filter_l2: np.ndarray | None = None
 
 
 @dataclass
@@ -97,6 +99,7 @@ def simulate_batch(nominal: BatchModel, true: BatchModel, gains: BatchGains, ref
                    disturbance: BatchDisturbance, q0: np.ndarray, dq0: np.ndarray, *,
                    period: float, substep: float, duration: float, surface: str = "mtsm",
                    reaching: str = "dprl", switching: str = "sgn", eps: float = 1e-4,
+                   delta: float = 0.0,
                    torque_limit: np.ndarray | None = None, slew_limit: float | None = None,
                    compensation: str = "observer",
                    viscous: np.ndarray | None = None, coulomb: np.ndarray | None = None,
@@ -105,7 +108,8 @@ def simulate_batch(nominal: BatchModel, true: BatchModel, gains: BatchGains, ref
     B = q0.shape[0]
     surf = Surface(surface, gains.c1, gains.c2, gains.a, eps)
     reach = Reaching(reaching, gains.k1, gains.alpha1, gains.k2, gains.alpha2, switching,
-                     gains.phi)
+                     gains.phi, delta)
+    kalman = gains.filter_l1 is not None
     lim = np.full((B, 2), np.inf) if torque_limit is None else np.broadcast_to(
         torque_limit, (B, 2))
     g_obs = (1.0 - np.exp(-gains.observer_gain * period)).reshape(B, 1)
@@ -132,15 +136,22 @@ def simulate_batch(nominal: BatchModel, true: BatchModel, gains: BatchGains, ref
         a1, a2 = true.accel(qq[:, 0], qq[:, 1], vv[:, 0], vv[:, 1], t1, t2)
         return np.stack((a1, a2), axis=1)
 
+    qm, vm = q, v  # the state the law uses: measured, or the estimator's
+    acc_model = np.zeros((B, 2))
     t = 0.0
     for k in range(n):
         t = k * period
         qd, dqd, ddqd = (np.asarray(x) for x in reference.sample(t))
-        m11, m12, m22, h1, h2, es = nominal.terms(q[:, 0], q[:, 1], v[:, 0], v[:, 1])
+        if kalman and k > 0:
+            qm, vm = kalman_step(qm, vm, acc_model, q, period, gains.filter_l1, gains.filter_l2)
+        elif not kalman:
+            qm, vm = q, v
+        m11, m12, m22, h1, h2, es = terms = nominal.terms(qm[:, 0], qm[:, 1], vm[:, 0],
+                                                          vm[:, 1])
         if compensation == "observer":
-            pm = np.stack((m11 * v[:, 0] + m12 * v[:, 1], m12 * v[:, 0] + m22 * v[:, 1]), 1)
-            d = -es * v[:, 1]
-            nn = np.stack((h1 - (2.0 * d * v[:, 0] + d * v[:, 1]), h2 - d * v[:, 0]), 1)
+            pm = np.stack((m11 * vm[:, 0] + m12 * vm[:, 1], m12 * vm[:, 0] + m22 * vm[:, 1]), 1)
+            d = -es * vm[:, 1]
+            nn = np.stack((h1 - (2.0 * d * vm[:, 0] + d * vm[:, 1]), h2 - d * vm[:, 0]), 1)
             if prev is not None:
                 pm0, n0 = prev
                 r = r + g_obs * ((pm - pm0) / period - tau_prev + 0.5 * (n0 + nn) - r)
@@ -149,9 +160,9 @@ def simulate_batch(nominal: BatchModel, true: BatchModel, gains: BatchGains, ref
         elif compensation == "known":
             p_hat = disturbance(t)
         else:
-            p_hat = 0.0
-        e = qd - q
-        de = dqd - v
+            p_hat = np.zeros((B, 2))
+        e = qd - qm
+        de = dqd - vm
         s = surf.s(e, de)
         w = ddqd + surf.slope(e) * de + reach.R(s)
         raw = np.stack((m11 * w[:, 0] + m12 * w[:, 1] + h1, m12 * w[:, 0] + m22 * w[:, 1] + h2),
@@ -159,8 +170,11 @@ def simulate_batch(nominal: BatchModel, true: BatchModel, gains: BatchGains, ref
         tau = np.clip(raw, -lim, lim)
         if max_step is not None and k > 0:
             tau = tau_prev + np.clip(tau - tau_prev, -max_step, max_step)
-        out_e[k], out_de[k], out_tau[k], out_raw[k] = e, de, tau, raw
+        out_e[k], out_de[k], out_tau[k], out_raw[k] = qd - q, dqd - v, tau, raw
         tau_prev = tau
+        if kalman:
+            acc_model = np.stack(ArmModel.accel_with(terms, tau[:, 0] + p_hat[:, 0],
+                                                     tau[:, 1] + p_hat[:, 1]), 1)
         # plant: RK4 with tau held, p(t) at the stage times
         k0 = k * steps  # stage times as in Plant2: (sub-step count + i) * h
         p0 = disturbance(k0 * h)

@@ -52,12 +52,25 @@ def _surface(kind: str, g: JointGains, eps: float) -> Callable[[float, float], t
     raise ValueError(f"unknown surface {kind!r}")
 
 
-def _reaching(kind: str, g: JointGains, sw: Callable[[float], float]) -> Callable[[float], float]:
+def _fractional(alpha: float, delta: float) -> Callable[[float], float]:
+    """|s|^alpha with the boundary layer `delta` (`sliding.fractional`), for a = |s|."""
+    if delta == 0.0:
+        return lambda a: a**alpha
+    am1 = alpha - 1.0
+    return lambda a: a * (a if a > delta else delta) ** am1
+
+
+def _reaching(kind: str, g: JointGains, sw: Callable[[float], float], delta: float = 0.0
+              ) -> Callable[[float], float]:
     k1, k2, a1, a2 = g.k1, g.k2, g.alpha1, g.alpha2
     if kind == "dprl":
-        return lambda s: (k1 * abs(s) ** a1 + k2 * abs(s) ** a2) * sw(s)
+        if delta == 0.0:
+            return lambda s: (k1 * abs(s) ** a1 + k2 * abs(s) ** a2) * sw(s)
+        frac = _fractional(a2, delta)
+        return lambda s: (k1 * abs(s) ** a1 + k2 * frac(abs(s))) * sw(s)
     if kind == "prl":
-        return lambda s: k1 * abs(s) ** a2 * sw(s)
+        frac = _fractional(a2, delta)
+        return lambda s: k1 * frac(abs(s)) * sw(s)
     if kind == "constant":
         return lambda s: k1 * sw(s)
     if kind == "exponential":
@@ -77,8 +90,8 @@ class FastLaw2:
         self.model = model
         self._s1 = _surface(spec.surface, spec.joints[0], spec.eps)
         self._s2 = _surface(spec.surface, spec.joints[1], spec.eps)
-        self._r1 = _reaching(spec.reaching, spec.joints[0], sw)
-        self._r2 = _reaching(spec.reaching, spec.joints[1], sw)
+        self._r1 = _reaching(spec.reaching, spec.joints[0], sw, spec.delta)
+        self._r2 = _reaching(spec.reaching, spec.joints[1], sw, spec.delta)
 
     def compute(self, q1: float, q2: float, dq1: float, dq2: float,
                 qd1: float, qd2: float, dqd1: float, dqd2: float, ddqd1: float, ddqd2: float,

@@ -27,7 +27,8 @@ class JointGains:
                                                      doc="MTSM nonlinear gain c_i1"))
     c2: float = field(default=3.0, metadata=_range(0.0, doc="linear surface gain c_i2 (TSM c)"))
     a: float = field(default=0.6, metadata=_range(0.0, 1.0, doc="terminal exponent, 0 < a < 1"))
-    k1: float = field(default=1.0, metadata=_range(0.0, doc="reaching gain k_i1"))
+    k1: float = field(default=1.0, metadata=_range(0.0, None, lo_open=False,
+                                                   doc="reaching gain k_i1"))
     alpha1: float = field(default=1.2, metadata=_range(1.0, None, doc="alpha_i1 > 1"))
     k2: float = field(default=1.5, metadata=_range(0.0, doc="reaching gain k_i2"))
     alpha2: float = field(default=0.5, metadata=_range(0.0, 1.0, doc="0 < alpha_i2 < 1"))
@@ -44,6 +45,10 @@ class LawSpec:
                                                            doc="switching function"))
     phi: float = field(default=0.05, metadata=_range(0.0, doc="boundary layer of tanh/sat"))
     eps: float = field(default=1e-4, metadata=_range(0.0, doc="|e| floor in |e|^(a-1)"))
+    delta: float = field(default=0.01, metadata=_range(
+        0.0, None, lo_open=False,
+        doc="boundary layer of the fractional reaching term |s|^alpha2: linear inside "
+            "|s| < delta (0: the paper's law)"))
     joints: tuple[JointGains, ...] = (
         JointGains("joint1", c1=0.05, c2=3.0),
         JointGains("joint2", c1=0.06, c2=3.0),
@@ -58,7 +63,8 @@ class LawSpec:
 
     def reaching_obj(self) -> Reaching:
         return Reaching(self.reaching, self.arrays("k1"), self.arrays("alpha1"),
-                        self.arrays("k2"), self.arrays("alpha2"), self.switching, self.phi)
+                        self.arrays("k2"), self.arrays("alpha2"), self.switching, self.phi,
+                        self.delta)
 
 
 class LawOutput(NamedTuple):

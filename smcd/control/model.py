@@ -111,7 +111,13 @@ class ArmModel:
         self, q1: float, q2: float, dq1: float, dq2: float, t1: float, t2: float
     ) -> tuple[float, float]:
         """Scalar forward dynamics; equals `accel` (tested)."""
-        m11, m12, m22, h1, h2, _ = self.terms2(q1, q2, dq1, dq2)
+        return self.accel_with(self.terms2(q1, q2, dq1, dq2), t1, t2)
+
+    @staticmethod
+    def accel_with(terms: tuple[float, float, float, float, float, float], t1: float,
+                   t2: float) -> tuple[float, float]:
+        """`accel2` with the terms of this state already evaluated; floats or arrays."""
+        m11, m12, m22, h1, h2, _ = terms
         r1 = t1 - h1
         r2 = t2 - h2
         det = m11 * m22 - m12 * m12

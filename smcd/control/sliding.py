@@ -10,6 +10,11 @@ Reaching laws give R(s) with s' = -R(s):
   constant:     R = k1 sw(s)
   exponential:  R = k1 sw(s) + k2 s
 sw is the switching function: sgn, tanh(s/phi) or sat(s/phi).
+Boundary layer `delta` on the fractional term (alpha2 < 1, DPRL and PRL): |s|^alpha2 becomes
+|s| max(|s|, delta)^(alpha2 - 1), linear inside |s| < delta, so its slope is bounded by
+delta^(alpha2 - 1) instead of unbounded at s = 0 (delta = 0: the paper's law). What it gives
+up: |s| <= delta is still reached in finite time (eqs 9-13 with |s| = delta), inside it s
+decays exponentially at a rate >= k2 delta^(alpha2 - 1), not in finite time.
 |e|^(a-1) is singular at e = 0: the slope uses max(|e|, eps) there.
 """
 
@@ -26,6 +31,11 @@ SwitchingKind = Literal["sgn", "tanh", "sat"]
 SURFACES: tuple[str, ...] = ("mtsm", "tsm", "linear")
 REACHING_LAWS: tuple[str, ...] = ("dprl", "prl", "constant", "exponential")
 SWITCHING: tuple[str, ...] = ("sgn", "tanh", "sat")
+
+
+def fractional(a: np.ndarray, alpha: np.ndarray | float, delta: float) -> np.ndarray:
+    """|s|^alpha with the boundary layer `delta` (a = |s|; module doc)."""
+    return a**alpha if delta == 0.0 else a * np.maximum(a, delta) ** (alpha - 1.0)
 
 
 def switching(kind: str, s: np.ndarray, phi: float) -> np.ndarray:
@@ -82,14 +92,16 @@ class Reaching:
     alpha2: np.ndarray
     switching: str
     phi: float
+    delta: float = 0.0
 
     def R(self, s: np.ndarray) -> np.ndarray:
         sw = switching(self.switching, s, self.phi)
         a = np.abs(s)
         if self.kind == "dprl":
-            return self.k1 * a**self.alpha1 * sw + self.k2 * a**self.alpha2 * sw
+            return (self.k1 * a**self.alpha1 + self.k2 * fractional(a, self.alpha2, self.delta)
+                    ) * sw
         if self.kind == "prl":
-            return self.k1 * a**self.alpha2 * sw
+            return self.k1 * fractional(a, self.alpha2, self.delta) * sw
         if self.kind == "constant":
             return self.k1 * sw
         if self.kind == "exponential":

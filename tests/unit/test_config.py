@@ -32,7 +32,7 @@ BAD = [
     (law(alpha2=0.0), "controller.law.joints[0].alpha2", "out of range"),
     (law(a=1.2), "controller.law.joints[0].a", "(0.0, 1.0)"),
     (law(a=0.0), "controller.law.joints[0].a", "out of range"),
-    (law(k1=0.0), "controller.law.joints[0].k1", "out of range"),
+    (law(k1=-1.0), "controller.law.joints[0].k1", "out of range"),
     (law(k2=-1.0), "controller.law.joints[0].k2", "out of range"),
     (law(c2=0.0), "controller.law.joints[0].c2", "out of range"),
     (law(c1=-0.1), "controller.law.joints[0].c1", "out of range"),
@@ -110,6 +110,9 @@ def test_presets_change_what_they_say():
     assert load_config(preset="paper-tsm").controller.law.surface == "tsm"
     assert load_config(preset="paper-prl").controller.law.reaching == "prl"
     assert load_config(preset="load-1kg").plant.params.me == 2.0
+    ct = load_config(preset="ct-pd").controller.law
+    assert (ct.surface, ct.reaching) == ("linear", "exponential")
+    assert all(j.k1 == 0.0 for j in ct.joints)
     with pytest.raises(ConfigError, match="unknown preset"):
         load_config(preset="nope")
 

@@ -99,3 +99,24 @@ def test_switching_functions_are_odd_and_bounded(kind):
     assert np.allclose(y, -switching(kind, -s, 0.1))
     assert np.all(np.abs(y) <= 1.0)
     assert y[-1] > 0.99
+
+
+def test_ct_pd_preset_is_computed_torque_pd():
+    """linear surface + exponential reaching at k1 = 0: tau = M (qd'' + Kd e' + Kp e) + C q'
+    + G - p_hat with Kd = c2 + k2, Kp = c2 k2 (docs/control.md, "Baseline")."""
+    from smcd.config import load_config
+    from smcd.control.fast import FastLaw2
+
+    cfg = load_config(preset="ct-pd")
+    spec = cfg.controller.law
+    model = ArmModel.from_params(cfg.model)
+    law = FastLaw2(model, spec)
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        q, dq, qd, dqd, ddqd, p = (rng.normal(size=2) for _ in range(6))
+        t1, t2, _, _ = law.compute(*q, *dq, *qd, *dqd, *ddqd, *p)
+        kd = np.array([j.c2 + j.k2 for j in spec.joints])
+        kp = np.array([j.c2 * j.k2 for j in spec.joints])
+        want = model.M(q) @ (ddqd + kd * (dqd - dq) + kp * (qd - q)) + model.C(q, dq) @ dq \
+            + model.G(q) - p
+        assert np.allclose((t1, t2), want, rtol=1e-10, atol=1e-9)

@@ -46,9 +46,11 @@ def test_encode_decode_round_trip():
     assert np.allclose(space.decode(space.encode(v)), v)
 
 
-@pytest.mark.parametrize("switching,tol_e,tol_tau", [("tanh", 1e-9, 1e-6), ("sgn", 1e-7, 0.1)])
-def test_batch_simulator_equals_single_arm_simulator(switching, tol_e, tol_tau):
-    over = {"sim": {"duration": 2.0}, "controller": {"law": {"switching": switching}}}
+@pytest.mark.parametrize("switching,estimator,tol_e,tol_tau", [
+    ("tanh", "kalman", 1e-9, 1e-6), ("sgn", "kalman", 1e-7, 0.1), ("tanh", "drive", 1e-9, 1e-6)])
+def test_batch_simulator_equals_single_arm_simulator(switching, estimator, tol_e, tol_tau):
+    over = {"sim": {"duration": 2.0}, "controller": {"law": {"switching": switching},
+                                                      "estimator": {"kind": estimator}}}
     cfgs = [
         load_config(overrides=over),
         load_config(overrides=merge(over, {
@@ -67,7 +69,8 @@ def test_batch_simulator_equals_single_arm_simulator(switching, tol_e, tol_tau):
         group = [c for c in cfgs if c.controller.compensation == comp]
         res = simulate_batch(reference=reference(group[0].trajectory), period=1e-3,
                              substep=1e-4, duration=2.0, compensation=comp,
-                             switching=switching, **batch_inputs(group))
+                             switching=switching, delta=group[0].controller.law.delta,
+                             **batch_inputs(group))
         for b, c in enumerate(group):
             single = simulate(c)
             assert np.max(np.abs(single.e - res.e[:, b])) < tol_e
