@@ -44,13 +44,22 @@ def torque_noise_rms(t: np.ndarray, tau: np.ndarray, after: float = 2.0,
                      window: int = NOISE_WINDOW) -> float | None:
     """RMS of the torque minus its centred `window`-sample moving average, over t >= after
     (where the window fits): the content above about f_s / window (50 Hz at 1 kHz)."""
+    hi = torque_highpass(t, tau, after, window)
+    return None if hi is None else _rms(hi)
+
+
+def torque_highpass(t: np.ndarray, tau: np.ndarray, after: float = 2.0,
+                    window: int = NOISE_WINDOW) -> np.ndarray | None:
+    """The samples `torque_noise_rms` takes the RMS of, along axis 0 (so a (samples, ...)
+    batch of runs gives (kept samples, ...)); None when the run is shorter than `window`."""
     half = window // 2
-    if tau.size < window:
+    n = tau.shape[0]
+    if n < window:
         return None
-    c = np.cumsum(np.concatenate(([0.0], tau)))
+    c = np.cumsum(np.concatenate((np.zeros((1,) + tau.shape[1:]), tau)), axis=0)
     smooth = (c[window:] - c[:-window]) / window  # centred on samples half .. n-half-1
-    hi = tau[half:tau.size - half] - smooth
-    return _rms(hi[t[half:tau.size - half] >= after])
+    hi = tau[half:n - half] - smooth
+    return hi[t[half:n - half] >= after]
 
 
 def joint_metrics(name: str, t: np.ndarray, e: np.ndarray, de: np.ndarray, tau: np.ndarray,

@@ -67,6 +67,25 @@ def with_overrides(cfg: Config, *, control_period: float | None = None,
     return build_config(data)
 
 
+def _frame_rounding():
+    from .protocol.smcd_native import (
+        _POS_INV,
+        _TRQ_INV,
+        _VEL_INV,
+        POSITION_SCALE,
+        TORQUE_SCALE,
+        VELOCITY_RANGE,
+        VELOCITY_SCALE,
+    )
+
+    return (((_POS_INV, POSITION_SCALE), (_VEL_INV, VELOCITY_SCALE), (_TRQ_INV, TORQUE_SCALE)),
+            VELOCITY_RANGE)
+
+
+# the native frame's (1 / LSB, LSB) of position, velocity and torque, and velocity's range
+FRAME_ROUNDING, FRAME_VELOCITY_RANGE = _frame_rounding()
+
+
 class _Wire:
     """What the daemon sees through the emulator (`emulator.sim_sensor`): the emulator's
     sensor model, the native frames' rounding (1e-6 rad, 1e-3 rad/s, 0.01 N m, as the codec
@@ -81,22 +100,24 @@ class _Wire:
         self.limit = tuple(e.torque_limit)
 
     def measure(self, t: float, q: tuple[float, float], dq: tuple[float, float]):
-        from .protocol.smcd_native import POSITION_SCALE, VELOCITY_RANGE, VELOCITY_SCALE
+        from .control.sensor import frame_round
 
         qm, vm = self.sensor.measure(t, q, dq)
         if not self.native:
             return qm, vm
-        lo, hi = VELOCITY_RANGE
-        return (tuple(round(x * 1e6) * POSITION_SCALE for x in qm),
-                tuple(round(min(max(x, lo), hi) * 1e3) * VELOCITY_SCALE for x in vm))
+        (pi, ps), (vi, vs), _ = FRAME_ROUNDING
+        lo, hi = FRAME_VELOCITY_RANGE
+        return (tuple(frame_round(x, pi, ps) for x in qm),
+                tuple(frame_round(min(max(x, lo), hi), vi, vs) for x in vm))
 
     def torque(self, tau1: float, tau2: float) -> tuple[float, float]:
-        from .protocol.smcd_native import TORQUE_SCALE
+        from .control.sensor import frame_round
 
+        ti, ts = FRAME_ROUNDING[2]
         out = []
         for tau, lim in zip((tau1, tau2), self.limit):
             if self.native:
-                tau = round(tau * 100.0) * TORQUE_SCALE
+                tau = frame_round(tau, ti, ts)
             out.append(lim if tau > lim else -lim if tau < -lim else tau)
         return out[0], out[1]
 

@@ -29,6 +29,7 @@ from .config.schema import Config
 from .control.batch import BatchGains, simulate_batch
 from .control.estimator import filter_and_observer
 from .errors import require
+from .metrics import torque_highpass
 from .tune_batch import batch_inputs
 
 JOINT_PARAMS: tuple[tuple[str, float, float, bool], ...] = (
@@ -115,7 +116,9 @@ class Space:
     def overlay(self, values: np.ndarray, cfg: Config) -> dict[str, Any]:
         """The config keys these values set (a YAML overlay)."""
         joints = [dataclasses.asdict(j) for j in cfg.controller.law.joints]
-        law: dict[str, Any] = {}
+        spec = cfg.controller.law  # the law's kind too, so a preset's tuned file stands alone
+        law: dict[str, Any] = {"surface": spec.surface, "reaching": spec.reaching,
+                               "switching": spec.switching}
         ctrl: dict[str, Any] = {}
         for (name, j, *_), v in zip(self.params, values):
             if j >= 0:
@@ -182,6 +185,7 @@ def scenarios(cfg: Config, seed: int) -> list[Config]:
                      "seed": int(rng.integers(1 << 30))},
                 ]
                 data["sim"]["duration"] = t.duration
+                data["emulator"]["sim_sensor"] = t.sensor
                 out.append(build_config(data))
     return out
 
@@ -206,7 +210,11 @@ def score(res, cfg: Config, n_candidates: int, n_scen: int) -> np.ndarray:
     chat = d2.sum(axis=0).sum(axis=1) / max(t[-1] - 2.0, dt)
     lim = np.array(cfg.controller.torque_limit)
     over = np.clip(np.abs(np.nan_to_num(raw, nan=1e9)) - lim, 0.0, 1e9).sum(axis=0).sum(1) * dt
-    J = w.rmse * rmse + w.settle * settle + w.chattering * chat + w.torque * over
+    hp = torque_highpass(t, np.nan_to_num(tau, nan=1e3, posinf=1e3, neginf=-1e3))
+    noise = np.zeros(tau.shape[1:]) if hp is None else np.sqrt(np.mean(hp**2, axis=0))
+    cap = np.clip(noise - cfg.tune.max_torque_noise, 0.0, None).sum(axis=1)
+    J = (w.rmse * rmse + w.settle * settle + w.chattering * chat + w.torque * over
+         + w.noise * noise.sum(axis=1) + w.noise_cap * cap)
     if cfg.controller.slew_limit is not None:
         step = np.abs(np.diff(np.nan_to_num(raw), axis=0))
         J = J + w.slew * np.clip(step - cfg.controller.slew_limit * dt, 0, None).sum(0).sum(1)
@@ -352,6 +360,7 @@ def held_out(cfg: Config, tuned: dict[str, Any], workers: int = 2) -> dict[str, 
         for label, gains in (("paper", {}), ("tuned", tuned)):
             data = merge(merge(base, gains), over)
             data["sim"]["duration"] = 10.0
+            data["emulator"]["sim_sensor"] = cfg.tune.sensor
             jobs.append((data, f"{name}/{label}"))
     with ProcessPoolExecutor(max_workers=workers) as pool:
         return {n: (m, s, sat) for n, m, s, sat in pool.map(_held_out_run, jobs)}
@@ -386,15 +395,28 @@ def write_report(state: TuneState, space: Space, cfg: Config, tuned: dict[str, A
         pc = sum(j["chattering"] for j in p_m["joints"])
         tc = sum(j["chattering"] for j in t_m["joints"])
         improve = 1.0 - sum(tr) / sum(pr)
+        pn = [j["torque_noise_rms"] for j in p_m["joints"]]
+        tn = [j["torque_noise_rms"] for j in t_m["joints"]]
         summary[name] = {"rmse_after_2s_paper": pr, "rmse_after_2s_tuned": tr,
                          "improvement": improve, "chattering_paper": pc,
-                         "chattering_tuned": tc, "saturated_cycles_paper": p_sat,
+                         "chattering_tuned": tc, "torque_noise_rms_paper": pn,
+                         "torque_noise_rms_tuned": tn, "saturated_cycles_paper": p_sat,
                          "saturated_cycles_tuned": t_sat,
                          "peak_torque_tuned": [j["peak_torque"] for j in t_m["joints"]]}
         rows.append(f"| {name} | {desc} | {pr[0]:.2e} / {pr[1]:.2e} | {tr[0]:.2e} / {tr[1]:.2e} "
-                    f"| {improve * 100:+.0f} % | {pc:.1f} -> {tc:.1f} | {p_sat} -> {t_sat} |")
+                    f"| {improve * 100:+.0f} % | {pc:.1f} -> {tc:.1f} "
+                    f"| {pn[0]:.3f} / {pn[1]:.3f} -> {tn[0]:.3f} / {tn[1]:.3f} "
+                    f"| {p_sat} -> {t_sat} |")
+    cap = cfg.tune.max_torque_noise
+
+    def quiet(s: dict) -> bool:  # no more buzz than the paper's gains, or under the cap
+        return all(t <= max(p, cap) for t, p in zip(s["torque_noise_rms_tuned"],
+                                                      s["torque_noise_rms_paper"]))
+
     ok = all(s["improvement"] >= 0.30 and s["chattering_tuned"] <= s["chattering_paper"]
-             for s in summary.values())
+             and quiet(s) for s in summary.values())
+    sensing = ("through the emulator's sensor model and the native frame's rounding "
+               "(`tune.sensor`)" if cfg.tune.sensor else "with ideal measurements")
     vals = space.decode(state.best_x)
     md = [
         "# smcd tune: held-out check",
@@ -405,15 +427,17 @@ def write_report(state: TuneState, space: Space, cfg: Config, tuned: dict[str, A
         f"(paper gains: {state.history[0][1]:.4g}). Tuned config: `{yaml_path.name}`.",
         "",
         "Held-out scenarios use the single-arm simulator (RK4 at the config's sub-step, 10 s),"
-        " none of them seen by the search.",
+        f" none of them seen by the search; search and held-out runs measure {sensing}.",
         "",
         "| scenario | what | RMSE e after 2 s, paper j1 / j2 [rad] | tuned j1 / j2 [rad] | "
-        "improvement | chattering paper -> tuned | saturated cycles |",
-        "|---|---|---|---|---|---|---|",
+        "improvement | chattering paper -> tuned | torque_noise_rms j1 / j2, paper -> tuned "
+        "[N m] | saturated cycles |",
+        "|---|---|---|---|---|---|---|---|",
         *rows,
         "",
         ("Target met: at least 30 % lower RMSE after 2 s on every held-out scenario at no more "
-         "chattering." if ok else "Target NOT met on every held-out scenario: see the table."),
+         f"chattering, and no more torque noise than the paper's gains (or at most {cap} N m)."
+         if ok else "Target NOT met on every held-out scenario: see the table."),
         "",
         "| parameter | paper | tuned |",
         "|---|---|---|",

@@ -10,7 +10,7 @@ import numpy as np
 from .config import factory
 from .config.schema import Config
 from .control import disturbance as dist
-from .control.batch import BatchDisturbance, BatchGains, BatchModel
+from .control.batch import BatchDisturbance, BatchGains, BatchModel, BatchSensor
 from .control.estimator import filter_and_observer
 
 
@@ -46,6 +46,21 @@ def estimator_gains(cfg: Config) -> tuple[float, float, float] | None:
     return filter_and_observer(e.disturbance_std, e.position_std, cfg.controller.period)
 
 
+def batch_sensor(cfg: Config) -> BatchSensor | None:
+    """The emulator's sensor model and the frame's rounding when `emulator.sim_sensor`
+    (as `sim._Wire` builds them); None: the law sees the arm exactly."""
+    from .control.sensor import JointSensor
+    from .sim import FRAME_ROUNDING, FRAME_VELOCITY_RANGE
+
+    e = cfg.emulator
+    if not e.sim_sensor:
+        return None
+    js = JointSensor(e.counts_per_rev, e.velocity, e.velocity_filter_hz)
+    return BatchSensor(js.resolution, e.velocity, js.tau_f,
+                       FRAME_ROUNDING if cfg.bus.profile == "smcd" else None,
+                       FRAME_VELOCITY_RANGE, np.array(e.torque_limit, dtype=float))
+
+
 def batch_inputs(cfgs: Sequence[Config]) -> dict:
     """Keyword arguments for `simulate_batch` (besides reference/period/duration)."""
     B = len(cfgs)
@@ -72,7 +87,11 @@ def batch_inputs(cfgs: Sequence[Config]) -> dict:
                                  for c, e in zip(cfgs, est)]),
                        np.array([[e[0]] for e in est]) if kalman else None,
                        np.array([[e[1]] for e in est]) if kalman else None)
+    sensors = [batch_sensor(c) for c in cfgs]
+    if any(repr(x) != repr(sensors[0]) for x in sensors):
+        raise ValueError("one batch runs one sensor model")
     return {
+        "sensor": sensors[0],
         "nominal": BatchModel.of([factory.nominal_model(c) for c in cfgs]),
         "true": BatchModel.of([factory.true_model(c) for c in cfgs]),
         "gains": gains,

@@ -15,10 +15,14 @@ class TuneWeights:
         "per mrad of position RMSE after `settle_after`, summed over joints")))
     settle: float = field(default=0.5, metadata=spec(0.0, None, lo_open=False, doc=(
         "per second of the slowest joint's settle time to |e| < 1e-2")))
-    chattering: float = field(default=0.2, metadata=spec(0.0, None, lo_open=False, doc=(
+    chattering: float = field(default=0.01, metadata=spec(0.0, None, lo_open=False, doc=(
         "per N m/s of chattering (sum |d2 tau| after 2 s, per second), summed over joints")))
     torque: float = field(default=20.0, metadata=spec(0.0, None, lo_open=False, doc=(
         "per N m s of law torque beyond the torque limit (integrated), summed over joints")))
+    noise: float = field(default=30.0, metadata=spec(0.0, None, lo_open=False, doc=(
+        "per N m of torque_noise_rms (after 2 s, docs/control.md), summed over joints")))
+    noise_cap: float = field(default=1000.0, metadata=spec(0.0, None, lo_open=False, doc=(
+        "per N m of torque_noise_rms above `tune.max_torque_noise`, summed over joints")))
     slew: float = field(default=1.0, metadata=spec(0.0, None, lo_open=False, doc=(
         "per N m of torque steps beyond the slew limit per cycle (summed); 0 without one")))
 
@@ -45,6 +49,12 @@ class TuneCfg:
                                                    doc="candidates per generation"))
     sigma0: float = field(default=0.15, metadata=spec(0.0, 0.5, hi_open=False,
                                                       doc="initial step in normalised space"))
+    sensor: bool = field(default=True, metadata=spec(
+        doc="search and held-out scenarios measure through the emulator's sensor model and "
+            "the frame's rounding (as `emulator.sim_sensor`), so tuned gains see the buzz"))
+    max_torque_noise: float = field(default=0.3, metadata=spec(
+        0.0, None, lo_open=False, doc="torque_noise_rms per joint above which "
+                                      "`weights.noise_cap` applies [N m]"))
     max_observer_gain: float = field(default=1000.0, metadata=spec(
         1.0, doc="upper bound of the observer gain searched [rad/s]"))
     weights: TuneWeights = field(default_factory=TuneWeights)

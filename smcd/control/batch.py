@@ -15,6 +15,7 @@ import numpy as np
 
 from .estimator import kalman_step
 from .model import ArmModel
+from .sensor import differenced, encoder, frame_round
 from .sliding import Reaching, Surface
 
 
@@ -84,6 +85,42 @@ class BatchGains:
     filter_l2: np.ndarray | None = None
 
 
+@dataclass(frozen=True)
+class BatchSensor:
+    """What the controller sees of the arms and what the drives apply (`sim._Wire` for a
+    batch, from the same `sensor` definitions): the encoder of `resolution` [rad], the
+    drive's velocity (`ideal` or `estimated` with the low-pass `tau_f` [s]), the frame's
+    rounding ((1 / LSB, LSB) of position, velocity, torque; None: none) and the velocity's
+    range, and the drives' torque limits (2,)."""
+
+    resolution: float
+    velocity: str
+    tau_f: float
+    rounding: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] | None
+    velocity_range: tuple[float, float]
+    drive_limit: np.ndarray
+
+    def measure(self, q: np.ndarray, v: np.ndarray, last: tuple[np.ndarray, np.ndarray] | None,
+                dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(reported q, reported q', encoder q, drive's q') at one sample; `last` is the
+        previous sample's (encoder q, drive's q'), None at the first."""
+        qm = encoder(q, self.resolution, np.floor)
+        vm = v if self.velocity == "ideal" or last is None else differenced(
+            last[1], qm, last[0], dt, self.tau_f)
+        if self.rounding is None:
+            return qm, vm, qm, vm
+        (pi, ps), (vi, vs), _ = self.rounding
+        lo, hi = self.velocity_range
+        return (frame_round(qm, pi, ps, np.round),
+                frame_round(np.clip(vm, lo, hi), vi, vs, np.round), qm, vm)
+
+    def applied(self, tau: np.ndarray) -> np.ndarray:
+        if self.rounding is not None:
+            ti, ts = self.rounding[2]
+            tau = frame_round(tau, ti, ts, np.round)
+        return np.clip(tau, -self.drive_limit, self.drive_limit)
+
+
 @dataclass
 class BatchResult:
     """Series at the control instants: (n, B, 2) arrays."""
@@ -103,7 +140,7 @@ def simulate_batch(nominal: BatchModel, true: BatchModel, gains: BatchGains, ref
                    torque_limit: np.ndarray | None = None, slew_limit: float | None = None,
                    compensation: str = "observer",
                    viscous: np.ndarray | None = None, coulomb: np.ndarray | None = None,
-                   v_eps: float = 1e-3) -> BatchResult:
+                   v_eps: float = 1e-3, sensor: BatchSensor | None = None) -> BatchResult:
     n = int(round(duration / period))
     B = q0.shape[0]
     surf = Surface(surface, gains.c1, gains.c2, gains.a, eps)
@@ -138,14 +175,20 @@ def simulate_batch(nominal: BatchModel, true: BatchModel, gains: BatchGains, ref
 
     qm, vm = q, v  # the state the law uses: measured, or the estimator's
     acc_model = np.zeros((B, 2))
+    last = None  # the sensor's previous (encoder q, drive's q')
     t = 0.0
     for k in range(n):
         t = k * period
         qd, dqd, ddqd = (np.asarray(x) for x in reference.sample(t))
+        if sensor is None:
+            yq, yv = q, v
+        else:
+            yq, yv, *last = sensor.measure(q, v, None if k == 0 else last, period)
         if kalman and k > 0:
-            qm, vm = kalman_step(qm, vm, acc_model, q, period, gains.filter_l1, gains.filter_l2)
-        elif not kalman:
-            qm, vm = q, v
+            qm, vm = kalman_step(qm, vm, acc_model, yq, period, gains.filter_l1,
+                                 gains.filter_l2)
+        else:
+            qm, vm = yq, yv
         m11, m12, m22, h1, h2, es = terms = nominal.terms(qm[:, 0], qm[:, 1], vm[:, 0],
                                                           vm[:, 1])
         if compensation == "observer":
@@ -175,19 +218,20 @@ def simulate_batch(nominal: BatchModel, true: BatchModel, gains: BatchGains, ref
         if kalman:
             acc_model = np.stack(ArmModel.accel_with(terms, tau[:, 0] + p_hat[:, 0],
                                                      tau[:, 1] + p_hat[:, 1]), 1)
+        held = tau if sensor is None else sensor.applied(tau)
         # plant: RK4 with tau held, p(t) at the stage times
         k0 = k * steps  # stage times as in Plant2: (sub-step count + i) * h
         p0 = disturbance(k0 * h)
         for i in range(steps):
             pm_ = disturbance((k0 + i + 0.5) * h)
             p1 = disturbance((k0 + i + 1) * h)
-            a1 = acc(q, v, tau + p0)
+            a1 = acc(q, v, held + p0)
             k2q = v + hh * a1
-            a2 = acc(q + hh * v, k2q, tau + pm_)
+            a2 = acc(q + hh * v, k2q, held + pm_)
             k3q = v + hh * a2
-            a3 = acc(q + hh * k2q, k3q, tau + pm_)
+            a3 = acc(q + hh * k2q, k3q, held + pm_)
             k4q = v + h * a3
-            a4 = acc(q + h * k3q, k4q, tau + p1)
+            a4 = acc(q + h * k3q, k4q, held + p1)
             q = q + h / 6.0 * (v + 2.0 * k2q + 2.0 * k3q + k4q)
             v = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
             p0 = p1

@@ -14,9 +14,31 @@ Shared by the emulator (what its drives put on the wire) and the offline simulat
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TypeVar
 
+X = TypeVar("X")
 TWO_PI = 2.0 * math.pi
 VELOCITY_MODES = ("ideal", "estimated")
+
+
+def encoder(q: X, resolution: float, floor: Callable[[X], X] = math.floor) -> X:  # type: ignore[assignment]
+    """floor(q / r) * r (0: q itself); `floor=np.floor` for arrays (the batch simulator)."""
+    return floor(q / resolution) * resolution if resolution else q  # type: ignore[operator]
+
+
+def differenced(v: X, qm: X, qm_prev: X, dt: float, tau_f: float) -> X:
+    """The drive's velocity estimate: the backward difference of the quantised position
+    through a first-order low-pass of time constant `tau_f` (0: none); floats or arrays."""
+    raw = (qm - qm_prev) / dt  # type: ignore[operator]
+    return raw if tau_f == 0.0 else v + (dt / (dt + tau_f)) * (raw - v)  # type: ignore[operator]
+
+
+def frame_round(x: X, inv: float, lsb: float, rnd: Callable[[X], X] = round  # type: ignore[assignment]
+                ) -> X:
+    """A wire format's rounding to its LSB as the codec does it: round(x * inv) * lsb (inv
+    the codec's exact 1 / lsb); `rnd=np.round` for arrays (both round half to even)."""
+    return rnd(x * inv) * lsb  # type: ignore[operator]
 
 
 def quantise(x: float, step: float) -> float:
@@ -51,8 +73,7 @@ class JointSensor:
         self._t = None
 
     def position(self, q: float) -> float:
-        r = self.resolution
-        return math.floor(q / r) * r if r else q
+        return encoder(q, self.resolution)
 
     def measure(self, t: float, q: float, dq: float) -> tuple[float, float]:
         """Position and velocity the drive reports at time `t` for the true (q, dq)."""
@@ -67,9 +88,7 @@ class JointSensor:
             dt = t - last
             if dt <= 0.0:
                 return self._qm, self._v
-            raw = (qm - self._qm) / dt
-            tf = self.tau_f
-            v = raw if tf == 0.0 else self._v + (dt / (dt + tf)) * (raw - self._v)
+            v = differenced(self._v, qm, self._qm, dt, self.tau_f)
         self._t, self._qm, self._v = t, qm, v
         return qm, v
 

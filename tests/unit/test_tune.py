@@ -46,11 +46,15 @@ def test_encode_decode_round_trip():
     assert np.allclose(space.decode(space.encode(v)), v)
 
 
-@pytest.mark.parametrize("switching,estimator,tol_e,tol_tau", [
-    ("tanh", "kalman", 1e-9, 1e-6), ("sgn", "kalman", 1e-7, 0.1), ("tanh", "drive", 1e-9, 1e-6)])
-def test_batch_simulator_equals_single_arm_simulator(switching, estimator, tol_e, tol_tau):
+@pytest.mark.parametrize("switching,estimator,sensor,tol_e,tol_tau", [
+    ("tanh", "kalman", False, 1e-9, 1e-6), ("sgn", "kalman", False, 1e-7, 0.1),
+    ("tanh", "drive", False, 1e-9, 1e-6), ("tanh", "kalman", True, 1e-9, 1e-6),
+    ("tanh", "drive", True, 1e-9, 1e-6)])
+def test_batch_simulator_equals_single_arm_simulator(switching, estimator, sensor, tol_e,
+                                                     tol_tau):
     over = {"sim": {"duration": 2.0}, "controller": {"law": {"switching": switching},
-                                                      "estimator": {"kind": estimator}}}
+                                                      "estimator": {"kind": estimator}},
+            "emulator": {"sim_sensor": sensor}}
     cfgs = [
         load_config(overrides=over),
         load_config(overrides=merge(over, {
@@ -106,3 +110,30 @@ def test_resume_continues_the_same_search(tmp_path):
     assert resumed.generation == 3
     assert resumed.history == straight.history
     assert np.array_equal(resumed.best_x, straight.best_x)
+
+
+def test_space_searches_only_the_gains_the_law_reads():
+    ct = Space.for_config(load_config(preset="ct-pd"))
+    assert [(n, j) for n, j, *_ in ct.params] == [
+        ("c2", 0), ("k2", 0), ("c2", 1), ("k2", 1), ("disturbance_std", -1)]
+    drive = Space.for_config(load_config(overrides={"controller": {"estimator": {
+        "kind": "drive"}}}))
+    assert drive.params[-1][0] == "observer_gain" and drive.dim == 15
+    overlay = ct.overlay(ct.of_config(load_config(preset="ct-pd")), load_config(preset="ct-pd"))
+    assert overlay["controller"]["law"]["surface"] == "linear"  # the tuned file stands alone
+
+
+def test_objective_weighs_torque_noise():
+    """Through the sensor, the old estimator (the drive's velocity into the observer) buzzes;
+    the noise terms make its objective worse although it tracks as well."""
+    cfg = small()
+    space = Space.for_config(cfg)
+    v = space.of_config(cfg)
+    scen = scenarios(cfg, 0)[:2]
+    quiet = evaluate(cfg, space, v, scen)[0]
+    loud_cfg = load_config(overrides={"controller": {"estimator": {"kind": "drive"}},
+                                      "tune": dataclasses.asdict(cfg.tune)})
+    loud_space = Space.for_config(loud_cfg)
+    loud = evaluate(loud_cfg, loud_space, loud_space.of_config(loud_cfg),
+                    scenarios(loud_cfg, 0)[:2])[0]
+    assert loud > quiet + cfg.tune.weights.noise_cap * 0.5
