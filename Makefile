@@ -26,8 +26,10 @@ test-vcan: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/run.py
 
+# The baseline is the reading before the paper's own text was used (M_e = 2 kg, eq 31's
+# gains for every load): the report lists what changed since.
 paper-docs: $(STAMP)
-	$(VENV)/bin/smcd paper --out docs/paper
+	$(VENV)/bin/smcd paper --out docs/paper --baseline docs/paper/baseline-2kg-metrics.json
 
 lint: $(STAMP)
 	$(PY) -m ruff check smcd tests benchmarks

@@ -117,3 +117,23 @@ def plot_compare(runs: Mapping[str, Mapping[str, np.ndarray]], names: Sequence[s
     ax[-1].set_xlabel("t [s]")
     path.parent.mkdir(parents=True, exist_ok=True)
     return _save(fig, path)
+
+
+def plot_torque_envelope(t: np.ndarray, tau: np.ndarray, feedforward: np.ndarray,
+                         names: Sequence[str], bands: Sequence[float], path: Path,
+                         title: str) -> Path:
+    """The law's torque against the feed-forward torque perfect tracking needs, with the
+    paper's stated ranges (Figure 5: ±100 and ±50 N m)."""
+    fig, ax = _fig(len(names), title)
+    for i, name in enumerate(names):
+        ax[i].plot(t, tau[:, i], lw=0.8, label="law (tau)")
+        ax[i].plot(t, feedforward[:, i], lw=1.2, ls="--",
+                   label="feed-forward M qd'' + C qd' + G - p")
+        for sign in (1, -1):
+            ax[i].axhline(sign * bands[i], color="k", lw=0.6, ls=":")
+        ax[i].set_ylim(-2.0 * bands[i], 2.0 * bands[i])
+        ax[i].set_ylabel(f"{name} [N m]")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[-1].set_xlabel("t [s]")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return _save(fig, path)

@@ -15,16 +15,30 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=Path("out/paper"), metavar="DIR",
                    help="output directory (default: out/paper)")
     p.add_argument("--workers", type=int, default=2, help="processes to use (default 2)")
+    p.add_argument("--baseline", type=Path, metavar="FILE",
+                   help="an earlier run's metrics.json: the report lists every claim whose "
+                   "measurement or verdict changed since")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import plots  # noqa: F401  (the report's figures: fail now, not after the runs)
-    from ..paper import claims, run_all, write_report
+    import json
 
+    from .. import plots  # noqa: F401  (the report's figures: fail now, not after the runs)
+    from ..errors import ConfigError
+    from ..paper import claims, feedforward_torque, run_all, write_report
+
+    baseline = None
+    if args.baseline is not None:
+        try:
+            baseline = json.loads(args.baseline.read_text())
+        except (OSError, ValueError) as err:
+            raise ConfigError("--baseline", f"{args.baseline}: {err}") from err
     res = run_all(workers=max(1, args.workers), progress=Progress("paper: simulations"))
-    path = write_report(res, args.out)
-    for r in claims(res):
+    ff = feedforward_torque()
+    path = write_report(res, args.out, ff, baseline,
+                        f"`{args.baseline.name}`" if args.baseline else "")
+    for r in claims(res, ff):
         print(f"[{r['verdict']}] {r['claim']} ({r['setting']}): {r['measured']}")
     print(f"report: {path}")
     return 0

@@ -2,15 +2,17 @@
 
 Reaching, s' = -k1 |s|^alpha1 sgn s - k2 |s|^alpha2 sgn s (alpha1 > 1 > alpha2 > 0):
   eq (9)   exact:  T_r = integral_0^|s0| ds / (k1 s^alpha1 + k2 s^alpha2)
-  eq (10)  |s0| <= 1:  T_r <= |s0|^(1-alpha2) / (k2 (1 - alpha2))
-  eq (11)-(12) |s0| > 1: T_r <= (1 - |s0|^(1-alpha1)) / (k1 (alpha1 - 1)) + 1 / (k2 (1 - alpha2))
+  eq (11)  from |s0| <= 1:  T_r <= |s0|^(1-alpha2) / (k2 (1 - alpha2))
+  eqs (10)-(12) |s0| > 1: T_r <= (1 - |s0|^(1-alpha1)) / (k1 (alpha1 - 1)) + 1 / (k2 (1 - alpha2))
   eq (13)  any s0 (fixed time): T_r <= 1 / (k1 (alpha1 - 1)) + 1 / (k2 (1 - alpha2))
 PRL for comparison: T_r = |s0|^(1-alpha) / (k (1 - alpha)) exactly.
 Sliding on the MTSM surface, e' = -(c1 (|e|^a sgn e + e^3) + c2 e):
-  eq (19)  exact:  T_s = integral_0^|e_r| de / (c1 (e^a + e^3) + c2 e)
-  eq (22)-(23) T_s <= ln(1 + (c2 / c1) |e_r|^(1-a)) / (c2 (1 - a))   (dropping the e^3 term)
+  exact:  T_s = integral_0^|e_r| de / (c1 (e^a + e^3) + c2 e)  (the paper splits it at
+          |e| = 1: eq (19) above, eq (22) below, eq (23) their sum)
+  eq (22) from |e_r|: T_s <= ln(1 + (c2 / c1) |e_r|^(1-a)) / (c2 (1 - a))  (dropping e^3)
   eq (24)  total: T <= T_r + T_s(E), E = max(|e0|, f^-1(|s0|)), f(e) = c1 (e^a + e^3) + c2 e,
            since |e| cannot grow past E while |s| decreases from |s0|.
+Function names keep the equation labels they were published with (docs/control.md).
 The exact integrals are evaluated with Gauss-Legendre after the substitution that removes
 the endpoint singularity; tests check them against scipy's adaptive quadrature.
 """
