@@ -41,7 +41,8 @@ def test_silence_faults_within_timeout_then_zero_then_no_torque(tmp_path):
     run = run_hil(tmp_path, overrides=cfg, faults=("silence@1.0",), duration=1.5,
                   daemon_ok=(4,))  # ends by itself at --duration, in FAULT
     (f,) = run.stats["faults"]
-    assert f["cause"] == "FEEDBACK_TIMEOUT" and f["state"] == "RUNNING"
+    assert f["cause"] == "FEEDBACK_TIMEOUT" and (f["state"], f["from"]) == ("FAULT", "RUNNING")
+    assert f["t"] == pytest.approx(f["cycle"] * PERIOD)  # control time, the emulator's clock
     # FAULT within the timeout + one period of the last feedback seen on the bus
     k_last = sync_cycle_of_last_feedback(run)
     assert 990 <= k_last <= 1001, k_last  # silence@1.0 s
@@ -174,3 +175,25 @@ def test_sigterm_mid_run_zero_torque_exit_0_complete_mcap(tmp_path):
         last = tt.torque[tt.joint == j][-1], tt.enable[tt.joint == j][-1]
         assert last == (0.0, False), last
     assert all(d["state"] == "DISABLED" for d in run.emulator["drives"])
+
+
+def test_demo_reports_the_fault_on_the_emulators_clock(tmp_path):
+    """`smcd demo --fault silence@3 --json` (lockstep): one fault, entered state FAULT, at
+    control time 3.0-3.1 s (the clock of `@3`), and no torque on the bus after it."""
+    import json
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "smcd.cli", "demo", "--fault", "silence@3",
+                        "--duration", "3.5", "--json", "--out", str(tmp_path / "demo")],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    r = json.loads(p.stdout)
+    (f,) = r["faults"]
+    assert (f["state"], f["from"]) == ("FAULT", "RUNNING"), f
+    assert 3.0 <= f["t"] <= 3.1, f
+    assert f["wall_t"] > 0 and f["cycle"] == round(f["t"] / PERIOD)
+    assert r["max_abs_torque_after_fault"] == 0.0
+    assert r["report_faults"]["latched"] == [
+        {k: f[k] for k in ("t", "cycle", "state", "from", "cause")} | {
+            "detail": f["reason"].split(": ", 1)[1], "wall_t": f["wall_t"]}]
