@@ -4,6 +4,7 @@ law evaluated every control period and held (zero-order hold), p(t) acting on th
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -153,7 +154,7 @@ def simulate(cfg: Config, progress=None) -> SimResult:
                      grid=_substep_grid(trace[:-1], ctrl.reference))
 
 
-def _substep_grid(trace: list[tuple[float, ...]], reference) -> Grid:
+def _substep_grid(trace: Sequence[tuple[float, ...]], reference) -> Grid:
     """The tracking error at every plant sub-step (the last sub-step ends the run and has
     no control instant after it, so the grid spans the same time as the control rows)."""
     a = np.array(trace)

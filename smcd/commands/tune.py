@@ -8,6 +8,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from ..errors import ConfigError
 from .common import add_config_args, load
@@ -82,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     header = (f"# smcd tune: seed {state.seed}, {state.generation} generations, best objective "
               f"{state.best_f:.6g} (paper gains {state.history[0][1]:.6g}).\n")
     args.output.write_text(tuned_config_text(args.config, overlay, header))
-    summary = {"output": str(args.output), "generations": state.generation,
+    summary: dict[str, Any] = {"output": str(args.output), "generations": state.generation,
                "best_objective": state.best_f, "initial_objective": state.history[0][1],
                "search_seconds": round(time.monotonic() - t0, 1)}
     if not args.no_held_out:

@@ -58,7 +58,7 @@ def _rows(cls: type, prefix: str, out: list[str]) -> None:
         while typing.get_origin(inner) is tuple:
             inner = typing.get_args(inner)[0]
             key += "[i]"
-        if dataclasses.is_dataclass(inner):
+        if isinstance(inner, type) and dataclasses.is_dataclass(inner):
             nested.append((inner, key + "."))
     for inner, key in nested:
         _rows(inner, key, out)

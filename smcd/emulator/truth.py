@@ -51,7 +51,7 @@ class TruthLog:
         arrays = self.arrays()
         ev = np.array([(t, k, d) for t, k, d in events], dtype=str).reshape(-1, 3)
         if target.suffix == ".npz":
-            np.savez_compressed(target, events=ev, **arrays)
+            np.savez_compressed(target, events=ev, **arrays)  # type: ignore[arg-type]
         else:
             self._save_mcap(target, arrays, ev)
         log.info("wrote ground truth (%d steps) to %s", len(self.rows), target)
@@ -69,7 +69,7 @@ class TruthLog:
                 w.write_log(int(round(float(t) * 1e9)), LOG_WARNING, f"fault {kind}: {detail}",
                             name="smcd.emulator")
             buf = io.BytesIO()
-            np.savez_compressed(buf, events=ev, **arrays)
+            np.savez_compressed(buf, events=ev, **arrays)  # type: ignore[arg-type]
             w.add_attachment("truth.npz", buf.getvalue(), "application/x-npz")
 
 

@@ -92,7 +92,8 @@ class RecordingReader:
 
     def __init__(self, source: str | os.PathLike[str] | IO[bytes]) -> None:
         self._owns = isinstance(source, (str, os.PathLike))
-        self._stream: IO[bytes] = open(source, "rb") if self._owns else source  # type: ignore[assignment]  # noqa: SIM115
+        self._stream: IO[bytes] = (open(source, "rb")  # noqa: SIM115 (closed in close())
+                                   if isinstance(source, (str, os.PathLike)) else source)
         self.recovery = Recovery()
         try:
             self.recovery.bytes_total = os.fstat(self._stream.fileno()).st_size

@@ -379,7 +379,7 @@ def write_outputs(report: Mapping[str, Any], recording: Recording,
         from ..plots import plot_run
     except MissingExtra as err:
         logger.warning("%s: no plots in %s", err, outdir)
-        note = f"No figures: {err}."
+        note: str | None = f"No figures: {err}."
     else:
         note = None
         if series is not None:

@@ -81,13 +81,14 @@ class RecordingWriter:
         if compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}")
         self._owns_stream = isinstance(file, (str, os.PathLike))
-        if self._owns_stream:
+        self._stream: IO[bytes]
+        if isinstance(file, (str, os.PathLike)):
             try:
-                self._stream: IO[bytes] = open(file, "wb")  # noqa: SIM115 (closed in close())
+                self._stream = open(file, "wb")  # noqa: SIM115 (closed in close())
             except OSError as err:
                 raise InitError(f"cannot open recording {os.fspath(file)!r}: {err}") from err
         else:
-            self._stream = file  # type: ignore[assignment]
+            self._stream = file
         self._writer = Writer(
             self._stream, chunk_size=chunk_size, compression=_COMPRESSION[compression]
         )
