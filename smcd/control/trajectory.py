@@ -6,7 +6,6 @@ Every trajectory maps t -> (qd, qd', qd'') as tuples of floats, one entry per jo
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 Sample = tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]
@@ -106,16 +105,3 @@ class Move:
         d = [g - s for s, g in zip(self.start, self.goal)]
         return (tuple(s + di * x for s, di in zip(self.start, d)),
                 tuple(di * v / T for di in d), tuple(di * a / (T * T) for di in d))
-
-    @staticmethod
-    def peak_rates(distance: float, duration: float) -> tuple[float, float]:
-        """Peak |velocity| and |acceleration| of a min-jerk move (1.875 d/T, 5.7735 d/T^2)."""
-        return 1.875 * abs(distance) / duration, 10.0 / math.sqrt(3.0) * abs(distance) / duration**2
-
-    @classmethod
-    def within_limits(cls, start: Sequence[float], goal: Sequence[float], vmax: float,
-                      amax: float, t0: float = 0.0, min_duration: float = 0.0) -> Move:
-        """The shortest move that keeps every joint under vmax and amax."""
-        d = max((abs(g - s) for s, g in zip(start, goal)), default=0.0)
-        T = max(1.875 * d / vmax, math.sqrt(10.0 / math.sqrt(3.0) * d / amax), min_duration, 1e-3)
-        return cls(tuple(start), tuple(goal), T, t0)

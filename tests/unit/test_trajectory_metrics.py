@@ -33,16 +33,6 @@ def test_paper_trajectory_is_eq28():
     assert q[1] == pytest.approx(math.sin(2 * t) + math.sin(t))
 
 
-def test_move_within_limits_respects_them():
-    m = T.Move.within_limits((0.0, 0.0), (1.0, -2.0), vmax=1.0, amax=2.0)
-    ts = np.linspace(0, m.duration, 2001)
-    v = np.array([m.sample(t)[1] for t in ts])
-    a = np.array([m.sample(t)[2] for t in ts])
-    assert np.max(np.abs(v)) <= 1.0 + 1e-9
-    assert np.max(np.abs(a)) <= 2.0 + 1e-6
-    assert m.sample(m.duration + 1)[0] == pytest.approx((1.0, -2.0))
-
-
 def test_disturbances():
     assert D.paper()(0.3) == pytest.approx((5 * math.sin(0.6), 3 * math.sin(0.3)))
     assert D.StepTorque(1.0, (2.0, 0.0))(0.5) == (0.0, 0.0)
