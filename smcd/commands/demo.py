@@ -50,14 +50,12 @@ def _say(text: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..config import load_config
-    from ..daemon import check_config
     from ..emulator import parse_faults
     from ..hil import ChildFailed, Hil
 
     if not args.duration > 0:
         raise ConfigError("--duration", f"must be > 0 s, got {args.duration}")
     cfg = load_config(args.config, preset=args.preset)  # exit 2 here, before any process
-    check_config(cfg)
     parse_faults(args.fault, len(cfg.bus.joints), "--fault")
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)

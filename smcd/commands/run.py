@@ -38,15 +38,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..bus import CanBus, open_bus
     from ..config import factory, load_config
-    from ..daemon import Daemon, check_config, default_socket_path
+    from ..daemon import Daemon, default_socket_path
 
     overrides: dict = {"daemon": {}}
     if args.timing:
         overrides["daemon"]["timing"] = args.timing
     if args.no_arm:
         overrides["daemon"]["auto_arm"] = False
-    cfg = load_config(args.config, preset=args.preset, overrides=overrides)
-    check_config(cfg)
+    cfg = load_config(args.config, preset=args.preset, overrides=overrides)  # exit 2 here
     record = args.record or cfg.recording.path
     sock = None
     if not args.no_control_socket:

@@ -8,8 +8,10 @@ import types
 import typing
 from typing import Any
 
+from .checks import MAX_REFERENCE_SAMPLES
 from .loader import _fmt_range
 from .schema import Config
+from .yamlfile import MAX_BYTES, MAX_DEPTH
 
 
 def _type_name(tp: Any) -> str:
@@ -74,6 +76,48 @@ def render() -> str:
         "types and out-of-range values stop start-up with `error: <key path>: <reason>` and "
         "exit code 2. Ranges: `(` `)` exclusive, `[` `]` inclusive. `plant.params` defaults to "
         "`model`, key by key.",
+        "",
+        "## The file",
+        "",
+        f"At most {MAX_BYTES // 1024} KiB, strict UTF-8 (a BOM is allowed), nested at most "
+        f"{MAX_DEPTH} levels, one YAML document whose top level is a mapping. A key that "
+        "appears twice in one mapping is an error naming its path and both lines "
+        "(`error: daemon.position_max: duplicate key in FILE line 5 (first at line 3)`); a "
+        "YAML merge key (`<<: *anchor`) is an override, not a duplicate. An empty or null "
+        "document (a truncated file) is `error: FILE: the file is empty`, never the "
+        "defaults; only without `--config` do the packaged defaults apply. Each of these is "
+        "one line and exit code 2.",
+        "",
+        "## Checks across keys",
+        "",
+        "Every command validates its config through the same path (`smcd.config.checks`), so "
+        "`smcd check-config` refuses exactly what `smcd run`, `smcd emulate`, `smcd demo` and "
+        "`smcd sim` refuse:",
+        "",
+        "- one value per joint in every per-joint list (`controller.torque_limit`, "
+        "`daemon.position_min/max`, `daemon.velocity_max`, `emulator.torque_limit`, "
+        "`emulator.damping`, `trajectory.*`, `plant.disturbance[i].*`, `bus.joints`); "
+        "`daemon.position_min[j] < daemon.position_max[j]`; `plant.substep` divides "
+        "`controller.period`; node ids unique and within the profile's range;",
+        "- `emulator.faults`: every spec parsed by the emulator's own parser (docs/emulator.md);",
+        "- `daemon.trajectory_file`: read and parsed once at load (finite numbers, one time "
+        "column plus one per joint, strictly increasing time, at least two rows); the daemon "
+        "tracks the spline parsed then;",
+        "- `controller.torque_limit[j]` at most what the profile's torque command can encode "
+        "(the profile's `max_torque`: native smcd 327.67 N m; ODrive the float32 range times "
+        "the gear ratio);",
+        "- the bus load of one control cycle at most `bus.max_load`;",
+        "- the reference the daemon tracks (`daemon.trajectory_file` if set, else "
+        "`trajectory`: the paper's eq (28), sines, hold or move) stays within "
+        "`daemon.position_min/max` and `daemon.velocity_max`. It is sampled at every "
+        "multiple of `controller.period` from 0 to T, both ends included: T is "
+        "`sim.duration`, extended to one full period of the slowest sine and to the end of a "
+        "move; a trajectory file is sampled over its own span (it holds its last point "
+        f"after); a hold is one sample. Beyond {MAX_REFERENCE_SAMPLES:,} samples the step "
+        "grows to T / that count. A sum of sines whose frequencies are not commensurate can "
+        "come closer to offset + sum |A| after T than within it; the check covers [0, T].",
+        "",
+        "## Keys",
         "",
         "| key | type | default | allowed | meaning |",
         "|---|---|---|---|---|",

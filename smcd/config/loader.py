@@ -12,29 +12,18 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from ..errors import ConfigError
+from .checks import check
 from .schema import Config
+from .yamlfile import parse_yaml, read_yaml_file
 
 PRESETS: tuple[str, ...] = ("paper", "paper-tanh", "paper-tsm", "paper-prl",
                             "load-1kg", "load-1.5kg", "load-2kg")
 
 
-def _read_yaml_text(text: str, origin: str) -> dict[str, Any]:
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        raise ConfigError("", f"{origin}: not valid YAML: {err}".replace("\n", " ")) from err
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ConfigError("", f"{origin}: the top level must be a mapping")
-    return data
-
-
 def package_yaml(name: str) -> dict[str, Any]:
-    return _read_yaml_text(resources.files(__package__).joinpath(name).read_text(), name)
+    return parse_yaml(resources.files(__package__).joinpath(name).read_text(), name,
+                      allow_empty=True)
 
 
 def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
@@ -50,7 +39,8 @@ def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
 
 def load_config(path: str | Path | None = None, *, preset: str | None = None,
                 overrides: Mapping[str, Any] | None = None) -> Config:
-    """Defaults, then the preset, then the file at `path`, then `overrides`."""
+    """Defaults, then the preset, then the file at `path`, then `overrides`; validated once
+    (`checks.check`: the same for every command that loads a config)."""
     data = package_yaml("paper.yaml")
     if preset is not None:
         if preset not in PRESETS:
@@ -58,12 +48,7 @@ def load_config(path: str | Path | None = None, *, preset: str | None = None,
         if preset != "paper":
             data = merge(data, package_yaml(f"presets/{preset}.yaml"))
     if path is not None:
-        p = Path(path)
-        try:
-            text = p.read_text()
-        except OSError as err:
-            raise ConfigError("", f"cannot read {p}: {err.strerror}") from err
-        data = merge(data, _read_yaml_text(text, str(p)))
+        data = merge(data, read_yaml_file(path))
     if overrides:
         data = merge(data, overrides)
     return build_config(data)
@@ -78,7 +63,7 @@ def build_config(data: Mapping[str, Any]) -> Config:
             plant["params"] = merge(data["model"], params)
             data["plant"] = plant
     cfg = _build(Config, data, "")
-    _check(cfg)
+    check(cfg)
     return cfg
 
 
@@ -103,7 +88,7 @@ def _build(cls: type, data: Any, path: str) -> Any:
         raise ConfigError(path or "<top>", f"expected a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted(set(data) - set(fields), key=str)
     if unknown:
         where = f"{path}.{unknown[0]}" if path else str(unknown[0])
         raise ConfigError(where, f"unknown key; allowed here: {', '.join(fields)}")
@@ -164,37 +149,3 @@ def _range_check(x: float, path: str, meta: Mapping[str, Any]) -> None:
     r = meta.get("range")
     if r and (r[0] is not None or r[1] is not None) and not _in_range(x, r):
         raise ConfigError(path, f"{x:g} is out of range; allowed {_fmt_range(r)}")
-
-
-# -- checks across keys --------------------------------------------------------------------
-
-def _check(cfg: Config) -> None:
-    n = len(cfg.controller.law.joints)
-    if n != 2:
-        raise ConfigError("controller.law.joints", f"the 2-DOF arm needs 2 joints, got {n}")
-    if len(cfg.controller.torque_limit) != n:
-        raise ConfigError("controller.torque_limit", f"expected {n} values")
-    sub = cfg.plant.substep
-    ratio = cfg.controller.period / sub
-    if sub > cfg.controller.period or abs(ratio - round(ratio)) > 1e-6:
-        raise ConfigError("plant.substep", f"{sub:g} must divide controller.period "
-                          f"{cfg.controller.period:g} into whole sub-steps")
-    for i, term in enumerate(cfg.plant.disturbance):
-        for name in ("amplitude", "omega", "phase", "value", "std"):
-            if len(getattr(term, name)) != n:
-                raise ConfigError(f"plant.disturbance[{i}].{name}", f"expected {n} values")
-    if len(cfg.bus.joints) != n:
-        raise ConfigError("bus.joints", f"expected {n} entries, one per joint")
-    ids = [j.node_id for j in cfg.bus.joints]
-    if len(set(ids)) != len(ids):
-        raise ConfigError("bus.joints", f"node ids must be unique, got {ids}")
-    for i, jb in enumerate(cfg.bus.joints):
-        if jb.direction not in (1, -1):
-            raise ConfigError(f"bus.joints[{i}].direction", "must be 1 or -1")
-        if cfg.bus.profile == "smcd" and jb.node_id > 15:
-            raise ConfigError(f"bus.joints[{i}].node_id", "the smcd profile allows 0..15")
-    t = cfg.trajectory
-    lengths = {"offsets": t.offsets, "sines": t.sines, "q": t.q, "start": t.start, "goal": t.goal}
-    for name, value in lengths.items():
-        if len(value) != n:
-            raise ConfigError(f"trajectory.{name}", f"expected {n} entries")

@@ -2,7 +2,7 @@
 sd_notify and the control socket (docs/daemon.md)."""
 
 from .control import ControlServer, default_socket_path, request
-from .loop import Daemon, check_config
+from .loop import Daemon
 from .notify import Notifier
 from .reference import Blend, LiveReference, MoveRefused, Quintic, Spline, load_csv, plan_move
 from .states import FAULT_TEXT, Fault, State
@@ -22,7 +22,6 @@ __all__ = [
     "Quintic",
     "Spline",
     "State",
-    "check_config",
     "default_socket_path",
     "load_csv",
     "plan_move",

@@ -19,6 +19,7 @@ import time
 from typing import Any, cast
 
 from ..config import factory
+from ..config.checks import daemon_reference
 from ..config.schema import Config
 from ..control.fast import FastLaw2
 from ..errors import ConfigError, InitError
@@ -33,7 +34,7 @@ from ..protocol import (
 )
 from ..rt import Realtime
 from .notify import Notifier, watchdog_interval_s
-from .reference import Blend, LiveReference, MoveRefused, load_csv, plan_move
+from .reference import Blend, LiveReference, MoveRefused, plan_move
 from .states import FAULT_TEXT, HEARTBEAT_STATE, Fault, State
 from .stats import LoopStats
 
@@ -44,28 +45,6 @@ _LEVEL = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERROR: 
 _RUNNING = (State.ARMED, State.RUNNING)
 
 
-def check_config(cfg: Config) -> None:
-    """Checks across `daemon:` keys and the rest (raise `ConfigError` with the key path)."""
-    d = cfg.daemon
-    n = len(cfg.controller.law.joints)
-    for key in ("position_min", "position_max", "velocity_max"):
-        if len(getattr(d, key)) != n:
-            raise ConfigError(f"daemon.{key}", f"expected {n} values, one per joint")
-    for j, (lo, hi) in enumerate(zip(d.position_min, d.position_max)):
-        if not lo < hi:
-            raise ConfigError(f"daemon.position_max[{j}]",
-                              f"{hi:g} must be above daemon.position_min[{j}] {lo:g}")
-    if d.trajectory_file is not None:
-        load_csv(d.trajectory_file, n)
-    from ..config import factory  # the bus load `smcd check-config` reports
-
-    load = factory.bus_load(cfg)
-    if load.load > cfg.bus.max_load:
-        raise ConfigError("bus.max_load", f"bus load {load.load * 100:.1f} % at "
-                          f"{1 / cfg.controller.period:g} Hz is above the limit of "
-                          f"{cfg.bus.max_load * 100:g} % (details: smcd check-config)")
-
-
 class Daemon:
     """One arm on one bus. `run()` blocks until stopped and returns the exit code."""
 
@@ -73,8 +52,7 @@ class Daemon:
                  recorder: Any = None, notifier: Notifier | None = None,
                  control_socket: str | None = None, bus_name: str | None = None,
                  clock: Any = None) -> None:
-        check_config(cfg)
-        self.cfg = cfg
+        self.cfg = cfg  # validated by the loader (smcd.config.checks)
         d = self.dcfg = cfg.daemon
         self.bus = bus
         self.config_path = config_path
@@ -88,9 +66,7 @@ class Daemon:
         self.period_ns = round(self.period * 1e9)
         self.lockstep = d.timing == "lockstep"
         self.joint_names = tuple(j.name for j in cfg.controller.law.joints)
-        base = (load_csv(d.trajectory_file, self.n) if d.trajectory_file
-                else factory.reference(cfg.trajectory))
-        self.live = LiveReference(base)
+        self.live = LiveReference(daemon_reference(cfg))
         self.ctrl = factory.controller(cfg, ref=self.live)
         self.limits = tuple(float(x) for x in cfg.controller.torque_limit)
         self.stats = LoopStats(max(int(r) for r in RejectReason))

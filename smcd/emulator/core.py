@@ -19,7 +19,6 @@ from collections.abc import Callable, Iterable
 from ..config import factory
 from ..config.schema import Config
 from ..control.sensor import SensorModel
-from ..errors import ConfigError
 from ..protocol import (
     DecodeError,
     DriveRequest,
@@ -101,9 +100,6 @@ class Emulator:
         self.native = cfg.bus.profile == "smcd"
         self.firmware = cfg.bus.odrive_firmware
         self.n = n = self.profile.n_joints
-        for name in ("torque_limit", "damping"):
-            if len(getattr(e, name)) != n:
-                raise ConfigError(f"emulator.{name}", f"expected {n} values, one per drive")
         self.sensors = SensorModel(n, e.counts_per_rev, e.velocity, e.velocity_filter_hz)
         self.watchdog = e.drive_watchdog_ms * 1e-3
         wall = e.drive_watchdog_ms if e.wall_watchdog_ms is None else e.wall_watchdog_ms

@@ -206,6 +206,11 @@ class OdriveController(_OdriveBase):
             return DriveStatus(joint, state, axis_error, detail)
         raise _reject(RejectReason.UNHANDLED, frame, joint, f"cmd 0x{cmd:03X}")
 
+    def max_torque(self, joint: int) -> float:
+        """The largest |joint torque| whose motor-side value is a finite float32."""
+        self._joint(joint)
+        return FLOAT32_MAX / abs(self._k_trq_to_motor[joint])
+
     def encode_torque(self, joint: int, torque: float, enable: bool = True) -> Frame:
         """Set_Input_Torque with the motor-side torque; `enable` False sends 0 N·m."""
         self._joint(joint)

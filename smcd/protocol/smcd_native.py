@@ -239,6 +239,11 @@ class SmcdController(_Native):
         raise _reject(RejectReason.UNHANDLED, frame, joint if joint >= 0 else None)
 
     # -- transmit -----------------------------------------------------------------------
+    def max_torque(self, joint: int) -> float:
+        """The largest |torque| the int16 field carries (both signs): 327.67 N·m."""
+        self._joint(joint)
+        return min(-TORQUE_RANGE[0], TORQUE_RANGE[1])
+
     def encode_torque(
         self, joint: int, torque: float, enable: bool = True, mode: int = TorqueMode.TORQUE
     ) -> Frame:

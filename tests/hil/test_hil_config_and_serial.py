@@ -37,6 +37,11 @@ BAD = [
     ("period not whole sub-steps", {"controller": {"period": 1.5e-4}}, "plant.substep"),
     ("missing trajectory file", {"daemon": {"trajectory_file": "no/such/q.csv"}},
      "daemon.trajectory_file"),
+    ("torque the frame cannot carry", {"controller": {"torque_limit": [400.0, 150.0]}},
+     "controller.torque_limit[0]"),
+    ("reference beyond the joint limits", {"daemon": {"position_max": [2.0, 3.5]}},
+     "trajectory"),
+    ("emulator fault spec", {"emulator": {"faults": ["drop:2"]}}, "emulator.faults[0]"),
 ]
 CONTROLLER_IDS = (0x010, 0x080, 0x201, 0x202, 0x700)
 

@@ -68,3 +68,137 @@ def test_socketcand_nobody_listening_fails_fast_with_exit_3(tmp_path):
     assert p.returncode == 3
     assert p.stderr.strip().splitlines()[-1].startswith("error: bus unavailable: socketcand")
     assert "Failed to connect" not in p.stderr  # no python-can retry flood
+
+
+# -- one validation path: what `smcd run` and `smcd emulate` refuse, check-config refuses ---
+
+def cli(capsys, *argv):
+    """`smcd ARGV` in this process: (exit code, stdout, stderr lines)."""
+    from smcd.cli import main
+
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err.strip().splitlines()
+
+
+CSV = {  # trajectory files `smcd run` refuses (time, q1, q2)
+    "nan": "0,0,0\n1,nan,0\n2,0,0\n",
+    "non-monotonic": "0,0,0\n1,0.1,0\n0.5,0.2,0\n",
+    "columns": "0,0\n1,0.1\n",
+    "no-rows": "time,q1,q2\n",
+}
+REFUSED = [  # (name, YAML, key the one error line starts with)
+    ("position order", "daemon: {position_min: [1.0, -1.0], position_max: [0.5, 1.0]}\n",
+     "daemon.position_max[0]"),
+    ("velocity_max length", "daemon: {velocity_max: [20.0]}\n", "daemon.velocity_max"),
+    *((f"csv {k}", f"daemon: {{trajectory_file: '{{dir}}/{k}.csv'}}\n",
+       "daemon.trajectory_file") for k in CSV),
+    ("fault spec", "emulator: {faults: ['drop:1.5']}\n", "emulator.faults[0]"),
+    ("fault kind", "emulator: {faults: ['silence@1', 'melt:2']}\n", "emulator.faults[1]"),
+    ("emulator torque_limit length", "emulator: {torque_limit: [400.0]}\n",
+     "emulator.torque_limit"),
+    ("emulator damping length", "emulator: {damping: [5.0, 2.0, 1.0]}\n", "emulator.damping"),
+    # item 7: cross-checks at load
+    ("torque beyond the native frame", "controller: {torque_limit: [400.0, 150.0]}\n",
+     "controller.torque_limit[0]"),
+    ("paper reference above position_max", "daemon: {position_max: [2.0, 3.5]}\n",
+     "trajectory"),
+    ("sines below position_min", "trajectory: {kind: sines, offsets: [0.0, -1.0], "
+     "sines: [[], [{amplitude: 3.0, omega: 0.5}]]}\n", "trajectory"),
+    ("paper reference faster than velocity_max", "daemon: {velocity_max: [2.0, 20.0]}\n",
+     "trajectory"),
+    ("csv beyond position_max", "daemon: {trajectory_file: '{dir}/far.csv'}\n",
+     "daemon.trajectory_file"),
+]
+
+
+@pytest.fixture
+def csv_dir(tmp_path):
+    for name, text in CSV.items():
+        (tmp_path / f"{name}.csv").write_text(text)
+    (tmp_path / "far.csv").write_text("t,q1,q2\n0,0,0\n1,2,0\n2,4,0\n3,0,0\n")
+    (tmp_path / "ok.csv").write_text("t,q1,q2\n0,0,0\n1,0.5,-0.5\n2,0,0\n")
+    return tmp_path
+
+
+def write(dir_, text, name="c.yaml"):
+    f = dir_ / name
+    f.write_text(text.replace("{dir}", str(dir_)))
+    return f
+
+
+@pytest.mark.parametrize("name,text,key", REFUSED, ids=[r[0] for r in REFUSED])
+def test_check_config_refuses_what_run_and_emulate_refuse(capsys, csv_dir, name, text, key):
+    code, out, err = cli(capsys, "check-config", write(csv_dir, text))
+    assert code == 2, (out, err)
+    assert len(err) == 1 and err[0].startswith(f"error: {key}: "), err
+    assert out == ""
+
+
+PARITY = [r for r in REFUSED if r[0] in (
+    "csv nan", "fault spec", "emulator torque_limit length", "position order",
+    "torque beyond the native frame", "paper reference above position_max")]
+
+
+@pytest.mark.parametrize("name,text,key", PARITY, ids=[r[0] for r in PARITY])
+def test_run_and_emulate_refuse_with_the_same_line(csv_dir, name, text, key):
+    f = write(csv_dir, text)
+    lines = []
+    for argv in (["check-config", f], ["run", "--config", f, "--duration", "0.1"],
+                 ["emulate", "--config", f, "--serve", "127.0.0.1:0"]):
+        p = subprocess.run([sys.executable, "-m", "smcd.cli", *map(str, argv)],
+                           capture_output=True, text=True, timeout=60)
+        assert p.returncode == 2, (argv, p.stderr)
+        lines.append(p.stderr.strip().splitlines())
+    assert lines[0] == lines[1] == lines[2] and len(lines[0]) == 1, lines
+
+
+@pytest.mark.parametrize("text", [
+    "daemon: {position_max: [2.05, 3.5]}\n",  # the paper's qd1 peaks at 2.031 rad
+    "daemon: {trajectory_file: '{dir}/ok.csv', position_min: [-1, -1], position_max: [1, 1]}\n",
+    "bus: {profile: odrive}\ncontroller: {torque_limit: [400.0, 150.0]}\n",  # float32 frames
+    "emulator: {faults: ['drop:0.5', 'silence:2@1.5'], torque_limit: [400, 200]}\n",
+])
+def test_configs_inside_the_cross_checks_stay_valid(capsys, csv_dir, text):
+    code, out, err = cli(capsys, "check-config", write(csv_dir, text))
+    assert code == 0, err
+    assert "valid; bus load" in out
+
+
+# -- the loader: one line and exit 2 for every malformed file --------------------------------
+
+MALFORMED = [  # (name, file bytes, text the one error line must contain)
+    ("invalid utf-8", b"controller: {period: 0.001}\n# caf\xe9\n", "not valid UTF-8"),
+    ("deep flow nesting", b"sim: " + b"[" * 5000 + b"]" * 5000 + b"\n", "nested deeper"),
+    ("deep block nesting", b"".join(b"  " * i + b"k:\n" for i in range(200)), "nested deeper"),
+    ("duplicate key", b"daemon:\n  position_max: [3.5, 3.5]\n  position_max: [1000, 1000]\n",
+     "daemon.position_max: duplicate key"),
+    ("duplicate section", b"daemon: {auto_arm: false}\nbus: {}\ndaemon: {auto_arm: true}\n",
+     "daemon: duplicate key"),
+    ("duplicate in a list item", b"controller:\n  law:\n    joints:\n      - {k1: 1, k1: 2}\n"
+     b"      - {}\n", "controller.law.joints[0].k1: duplicate key"),
+    ("too large", b"sim: {duration: 1.0}\n" + b"# padding\n" * 30000, "above the limit"),
+    ("empty", b"", "the file is empty"),
+    ("null document", b"~\n", "the file is empty"),
+    ("only comments", b"# truncated\n", "the file is empty"),
+    ("empty document marker", b"---\n", "the file is empty"),
+]
+
+
+@pytest.mark.parametrize("name,data,text", MALFORMED, ids=[m[0] for m in MALFORMED])
+def test_malformed_files_exit_2_with_one_line(capsys, tmp_path, name, data, text):
+    f = tmp_path / "c.yaml"
+    f.write_bytes(data)
+    code, out, err = cli(capsys, "check-config", f)
+    assert code == 2, (out, err)
+    assert len(err) == 1 and err[0].startswith("error: ") and text in err[0], err
+    assert out == ""
+
+
+def test_empty_config_line_names_the_file(tmp_path):
+    f = tmp_path / "empty.yaml"
+    f.write_text("")
+    p = subprocess.run([sys.executable, "-m", "smcd.cli", "check-config", str(f)],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == [f"error: {f}: the file is empty"]

@@ -205,8 +205,9 @@ def test_sighup_reloads_valid_gains_and_keeps_old_on_invalid(tmp_path, notify_so
 
 
 def test_config_error_exit_2_before_any_frame(tmp_path, notify_sock):
-    p = _child(tmp_path, CHILD_CFG + "daemon: {position_min: [1, 1], position_max: [0, 2]}\n",
-               notify_sock.path)
+    bad = CHILD_CFG.replace("timing: realtime}",  # one daemon: mapping (no duplicate key)
+                            "timing: realtime, position_min: [1, 1], position_max: [0, 2]}")
+    p = _child(tmp_path, bad, notify_sock.path)
     assert p.wait(20) == 2
     err = p.stderr.read().strip().splitlines()
     assert err[-1].startswith("error: daemon.position_max[0]:"), err

@@ -51,6 +51,23 @@ BAD = [
     ({"trajectory": {"kind": "spiral"}}, "trajectory.kind", "not one of"),
     ({"sim": {"duration": 0}}, "sim.duration", "out of range"),
     ({"sim": []}, "sim", "expected a mapping"),
+    # checks `smcd run` and `smcd emulate` made on their own before (one path now)
+    ({"daemon": {"position_min": [0.0, 0.0], "position_max": [0.0, 1.0]}},
+     "daemon.position_max[0]", "must be above"),
+    ({"daemon": {"velocity_max": [1.0, 1.0, 1.0]}}, "daemon.velocity_max", "expected 2"),
+    ({"emulator": {"faults": ["stuck-encoder:3@1"]}}, "emulator.faults[0]", "JOINT"),
+    ({"emulator": {"torque_limit": [1.0]}}, "emulator.torque_limit", "expected 2"),
+    ({"bus": {"bitrate": 250000}}, "bus.max_load", "above the limit"),
+    # cross-checks at load
+    ({"controller": {"torque_limit": [300.0, 327.68]}}, "controller.torque_limit[1]",
+     "can encode (327.67 N m)"),
+    ({"trajectory": {"kind": "hold", "q": [3.6, 0.0]}}, "trajectory",
+     "q1 = 3.6 rad at t = 0 s, above daemon.position_max[0] 3.5"),
+    ({"trajectory": {"kind": "move", "start": [0.0, 0.0], "goal": [0.0, -3.6],
+                     "duration": 2.0, "t0": 20.0}}, "trajectory",
+     "below daemon.position_min[1] -3.5"),  # the move ends after sim.duration: still checked
+    ({"trajectory": {"kind": "move", "start": [0.0, 0.0], "goal": [3.0, 0.0],
+                     "duration": 0.1}}, "trajectory", "beyond daemon.velocity_max[0] 20"),
 ]
 
 
@@ -61,6 +78,56 @@ def test_invalid_config_is_rejected_with_its_key_path(override, path, reason):
     assert info.value.path == path
     assert reason in str(info.value)
     assert str(info.value).startswith(path + ": ")
+
+
+def test_torque_limit_at_the_frame_limit_and_on_odrive_loads():
+    assert load_config(overrides={"controller": {"torque_limit": [327.67, 327.67]}})
+    over = {"bus": {"profile": "odrive"}, "controller": {"torque_limit": [1000.0, 1000.0]}}
+    assert load_config(overrides=over).controller.torque_limit == (1000.0, 1000.0)
+
+
+def test_trajectory_file_is_parsed_once_at_load(tmp_path):
+    """The loader validates the CSV and keeps the spline; the daemon uses that one."""
+    from smcd.config.checks import daemon_reference
+
+    f = tmp_path / "q.csv"
+    f.write_text("t,q1,q2\n0,0,0\n1,0.5,-0.5\n2,0,0\n")
+    cfg = load_config(overrides={"daemon": {"trajectory_file": str(f)}})
+    f.unlink()  # a second parse would now fail
+    ref = daemon_reference(cfg)
+    assert ref.sample(1.0)[0] == pytest.approx((0.5, -0.5))
+    other = dataclasses.replace(cfg, emulator=dataclasses.replace(cfg.emulator, seed=3))
+    assert daemon_reference(other) is ref  # the daemon section travels with its spline
+    moved = dataclasses.replace(cfg, daemon=dataclasses.replace(cfg.daemon, blend_s=0.5))
+    with pytest.raises(ConfigError, match="cannot read"):
+        daemon_reference(moved)  # a section built by hand is parsed (and checked) then
+
+
+def test_yaml_merge_keys_are_not_duplicates(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("controller:\n  law:\n    joints:\n"
+                 "      - &j {name: joint1, c1: 0.05, c2: 3.0, a: 0.6, k1: 1.0, alpha1: 1.2,"
+                 " k2: 1.5, alpha2: 0.5}\n"
+                 "      - {<<: *j, name: joint2, c1: 0.07}\n")
+    j1, j2 = load_config(f).controller.law.joints
+    assert (j2.name, j2.c1, j2.c2) == ("joint2", 0.07, 3.0)
+
+
+def test_size_limit_is_inclusive(tmp_path):
+    from smcd.config.yamlfile import MAX_BYTES
+
+    head = b"sim: {duration: 2.0}\n"
+    f = tmp_path / "c.yaml"
+    f.write_bytes(head + b"#" * (MAX_BYTES - len(head) - 1) + b"\n")
+    assert f.stat().st_size == MAX_BYTES and load_config(f).sim.duration == 2.0
+    f.write_bytes(head + b"#" * (MAX_BYTES - len(head)) + b"\n")
+    with pytest.raises(ConfigError, match="above the limit"):
+        load_config(f)
+
+
+def test_no_config_file_means_the_packaged_defaults():
+    assert load_config(None) == load_config()
+    assert load_config().trajectory.kind == "paper"
 
 
 def test_invalid_yaml_and_missing_file(tmp_path):

@@ -12,6 +12,7 @@ from smcd.protocol import (
     ControllerProfile,
     DriveProfile,
     DriveState,
+    EncodeError,
     JointMapping,
     make_controller,
     make_drive,
@@ -48,6 +49,23 @@ def test_feedback_and_torque_round_trip_all_profiles(name):
     assert state.velocity == pytest.approx(-1.25, abs=1e-3)
     frames = ctrl.encode_torques([1.5, -2.25])
     assert [round(drive.decode(f).torque, 5) for f in frames] == [1.5, -2.25]
+
+
+@pytest.mark.parametrize("name,maps,want", [
+    ("smcd", None, (327.67, 327.67)),  # int16 at 0.01 N m: -327.68 .. 327.67
+    ("odrive", [JointMapping(9.0, -1), JointMapping()], (9 * 3.4028234663852886e38,
+                                                         3.4028234663852886e38)),
+])
+def test_max_torque_is_what_the_command_frame_carries(name, maps, want):
+    """The config check's bound: +-max_torque encodes, just beyond it does not."""
+    ctrl = make_controller(name, [1, 2], maps)
+    for j, w in enumerate(want):
+        most = ctrl.max_torque(j)
+        assert most == pytest.approx(w, rel=1e-12)
+        ctrl.encode_torque(j, most)
+        ctrl.encode_torque(j, -most)
+        with pytest.raises(EncodeError):
+            ctrl.encode_torque(j, most * (1 + 1e-4))
 
 
 def test_unknown_profile():

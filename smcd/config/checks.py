@@ -1,0 +1,189 @@
+"""Checks across keys and sections: the one validation path every command's config takes
+(`load_config` / `build_config` run `check` on it), so `smcd check-config` refuses exactly
+what `smcd run`, `smcd emulate` and the rest refuse. Each error names the key's full path."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+from ..errors import ConfigError
+from . import factory
+from .schema import Config
+
+if TYPE_CHECKING:
+    from ..daemon.reference import Spline
+
+MAX_REFERENCE_SAMPLES = 100_000  # beyond this the sampling step grows past the control period
+
+
+def check(cfg: Config) -> None:
+    n = _shape(cfg)
+    _daemon(cfg, n)
+    _emulator(cfg, n)
+    _torque_encodable(cfg)
+    _bus_load(cfg)
+    key = "daemon.trajectory_file" if cfg.daemon.trajectory_file else "trajectory"
+    _reference_within_limits(cfg, daemon_reference(cfg), key)
+
+
+def _shape(cfg: Config) -> int:
+    """Per-joint lengths and the sections' structure; returns the number of joints."""
+    from ..protocol import PROFILES
+
+    n = len(cfg.controller.law.joints)
+    if n != 2:
+        raise ConfigError("controller.law.joints", f"the 2-DOF arm needs 2 joints, got {n}")
+    if len(cfg.controller.torque_limit) != n:
+        raise ConfigError("controller.torque_limit", f"expected {n} values")
+    sub = cfg.plant.substep
+    ratio = cfg.controller.period / sub
+    if sub > cfg.controller.period or abs(ratio - round(ratio)) > 1e-6:
+        raise ConfigError("plant.substep", f"{sub:g} must divide controller.period "
+                          f"{cfg.controller.period:g} into whole sub-steps")
+    for i, term in enumerate(cfg.plant.disturbance):
+        for name in ("amplitude", "omega", "phase", "value", "std"):
+            if len(getattr(term, name)) != n:
+                raise ConfigError(f"plant.disturbance[{i}].{name}", f"expected {n} values")
+    if len(cfg.bus.joints) != n:
+        raise ConfigError("bus.joints", f"expected {n} entries, one per joint")
+    ids = [j.node_id for j in cfg.bus.joints]
+    if len(set(ids)) != len(ids):
+        raise ConfigError("bus.joints", f"node ids must be unique, got {ids}")
+    max_node = PROFILES[cfg.bus.profile].max_node_id
+    for i, jb in enumerate(cfg.bus.joints):
+        if jb.direction not in (1, -1):
+            raise ConfigError(f"bus.joints[{i}].direction", "must be 1 or -1")
+        if jb.node_id > max_node:
+            raise ConfigError(f"bus.joints[{i}].node_id",
+                              f"the {cfg.bus.profile} profile allows 0..{max_node}")
+    t = cfg.trajectory
+    lengths = {"offsets": t.offsets, "sines": t.sines, "q": t.q, "start": t.start, "goal": t.goal}
+    for name, value in lengths.items():
+        if len(value) != n:
+            raise ConfigError(f"trajectory.{name}", f"expected {n} entries")
+    return n
+
+
+def _daemon(cfg: Config, n: int) -> None:
+    d = cfg.daemon
+    for key in ("position_min", "position_max", "velocity_max"):
+        if len(getattr(d, key)) != n:
+            raise ConfigError(f"daemon.{key}", f"expected {n} values, one per joint")
+    for j, (lo, hi) in enumerate(zip(d.position_min, d.position_max)):
+        if not lo < hi:
+            raise ConfigError(f"daemon.position_max[{j}]",
+                              f"{hi:g} must be above daemon.position_min[{j}] {lo:g}")
+
+
+def _emulator(cfg: Config, n: int) -> None:
+    e = cfg.emulator
+    for key in ("torque_limit", "damping"):
+        if len(getattr(e, key)) != n:
+            raise ConfigError(f"emulator.{key}", f"expected {n} values, one per drive")
+    if e.faults:
+        from ..emulator.faults import parse_faults  # the emulator's own parser
+
+        parse_faults(e.faults, n, "emulator.faults")
+
+
+def _torque_encodable(cfg: Config) -> None:
+    """A torque limit the profile's command frame cannot carry would be found at run time as
+    an ENCODE fault the first time the law saturates."""
+    profile = factory.controller_profile(cfg)
+    for j, limit in enumerate(cfg.controller.torque_limit):
+        most = profile.max_torque(j)
+        if limit > most:
+            raise ConfigError(f"controller.torque_limit[{j}]",
+                              f"{limit:g} N m is beyond what the {cfg.bus.profile} profile's "
+                              f"torque command can encode ({most:g} N m)")
+
+
+def bus_load_line(cfg: Config) -> tuple[Any, str]:
+    """The bus load of one control cycle at the configured rate and its one-line summary."""
+    load = factory.bus_load(cfg)
+    b = cfg.bus
+    fd = f", FD data {b.data_bitrate / 1e6:g} Mbit/s" if b.data_bitrate else ""
+    line = (f"bus load {load.load * 100:.1f} % ({load.frames_per_second:.0f} frames/s, "
+            f"{load.bits_per_cycle} bits per cycle) for profile {b.profile}, "
+            f"{len(b.joints)} joints at {1.0 / cfg.controller.period:g} Hz on "
+            f"{b.bitrate / 1e6:g} Mbit/s{fd}")
+    return load, line
+
+
+def _bus_load(cfg: Config) -> None:
+    load, line = bus_load_line(cfg)
+    if load.load > cfg.bus.max_load:
+        raise ConfigError("bus.max_load", f"{line}, above the limit of "
+                          f"{cfg.bus.max_load * 100:g} %: lower the rate, use fewer joints "
+                          "per bus, or a faster bus")
+
+
+# -- the reference ---------------------------------------------------------------------------
+
+_PARSED = "_parsed_trajectory_file"  # (path, Spline) kept on the DaemonCfg the loader built
+
+
+def trajectory_file(cfg: Config) -> Spline | None:
+    """`daemon.trajectory_file` as a spline, parsed once when the config is loaded (a
+    `DaemonCfg` the loader did not build, e.g. from `dataclasses.replace`, is parsed here)."""
+    d = cfg.daemon
+    if d.trajectory_file is None:
+        return None
+    parsed = d.__dict__.get(_PARSED)
+    if parsed is None or parsed[0] != d.trajectory_file:
+        from ..daemon.reference import load_csv  # the daemon's own parser
+
+        parsed = (d.trajectory_file, load_csv(d.trajectory_file, len(cfg.bus.joints)))
+        object.__setattr__(d, _PARSED, parsed)  # derived data, not a field of the schema
+    return parsed[1]
+
+
+def daemon_reference(cfg: Config) -> Any:
+    """The reference the daemon tracks: the trajectory file if set, else `trajectory`."""
+    spline = trajectory_file(cfg)
+    return spline if spline is not None else factory.reference(cfg.trajectory)
+
+
+def reference_horizon(cfg: Config, ref: Any) -> float:
+    """How far the load-time check samples the reference [s]: `sim.duration`, at least one
+    period of its slowest sine and the end of a move; a trajectory file over its own span
+    (it holds its last point after)."""
+    t = cfg.trajectory
+    if cfg.daemon.trajectory_file is not None:
+        return float(ref.duration)
+    if t.kind == "hold":
+        return 0.0
+    horizon = cfg.sim.duration
+    if t.kind == "move":
+        return max(horizon, t.t0 + t.duration)
+    slowest = min((s.omega for joint in ref.terms for s in joint if s.omega > 0.0),
+                  default=None)
+    return horizon if slowest is None else max(horizon, 2.0 * math.pi / slowest)
+
+
+def _reference_within_limits(cfg: Config, ref: Any, key: str) -> None:
+    """Sample the reference every control period over `reference_horizon` (at most
+    `MAX_REFERENCE_SAMPLES` samples) against daemon.position_min/max and velocity_max, which
+    the daemon would otherwise find as a POSITION_LIMIT or VELOCITY_LIMIT fault."""
+    d = cfg.daemon
+    horizon = reference_horizon(cfg, ref)
+    step = max(cfg.controller.period, horizon / MAX_REFERENCE_SAMPLES)
+    lo, hi, vmax = d.position_min, d.position_max, d.velocity_max
+    joints = range(len(lo))
+    for i in range(math.ceil(horizon / step - 1e-9) + 1):
+        t = min(i * step, horizon)
+        q, dq, _ = ref.sample(t)
+        for j in joints:
+            if lo[j] <= q[j] <= hi[j] and abs(dq[j]) <= vmax[j]:
+                continue
+            where = f"q{j + 1} = {q[j]:.6g} rad at t = {t:.6g} s"
+            if q[j] > hi[j]:
+                reason = f"{where}, above daemon.position_max[{j}] {hi[j]:g}"
+            elif q[j] < lo[j]:
+                reason = f"{where}, below daemon.position_min[{j}] {lo[j]:g}"
+            else:
+                reason = (f"q{j + 1}' = {dq[j]:.6g} rad/s at t = {t:.6g} s, beyond "
+                          f"daemon.velocity_max[{j}] {vmax[j]:g}")
+            raise ConfigError(key, f"the reference leaves the joint limits: {reason} "
+                              f"(sampled every {step * 1e3:g} ms over {horizon:g} s)")
