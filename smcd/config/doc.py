@@ -11,7 +11,7 @@ from typing import Any
 from .checks import MAX_REFERENCE_SAMPLES
 from .loader import _fmt_range
 from .schema import Config
-from .yamlfile import MAX_BYTES, MAX_DEPTH
+from .yamlfile import MAX_BYTES, MAX_DEPTH, MAX_VALUES
 
 
 def _type_name(tp: Any) -> str:
@@ -80,7 +80,8 @@ def render() -> str:
         "## The file",
         "",
         f"At most {MAX_BYTES // 1024} KiB, strict UTF-8 (a BOM is allowed), nested at most "
-        f"{MAX_DEPTH} levels, one YAML document whose top level is a mapping. A key that "
+        f"{MAX_DEPTH} levels, at most {MAX_VALUES} values once YAML aliases are expanded, "
+        "one YAML document whose top level is a mapping. A key that "
         "appears twice in one mapping is an error naming its path and both lines "
         "(`error: daemon.position_max: duplicate key in FILE line 5 (first at line 3)`); a "
         "YAML merge key (`<<: *anchor`) is an override, not a duplicate. An empty or null "

@@ -13,6 +13,7 @@ from ..errors import ConfigError
 
 MAX_BYTES = 256 * 1024  # a full config is a few kB; large data belongs in a trajectory CSV
 MAX_DEPTH = 32  # the schema nests 5 levels deep (trajectory.sines[i][k].omega)
+MAX_VALUES = MAX_BYTES  # values once aliases are expanded: no file without aliases has more
 _MERGE_TAG = "tag:yaml.org,2002:merge"
 
 
@@ -66,6 +67,24 @@ def _refuse_duplicates(root: Node, origin: str) -> None:
             stack.extend((v, f"{path}[{i}]") for i, v in enumerate(node.value))
 
 
+def _refuse_expansion(root: Node, origin: str) -> None:
+    """Count the values the document holds with its aliases expanded, stopping at
+    `MAX_VALUES`: a few kB of nested aliases would otherwise expand to billions of entries
+    for the schema to build."""
+    count = 0
+    stack = [root]
+    while stack:
+        node = stack.pop()
+        count += 1
+        if count > MAX_VALUES:
+            raise ConfigError("", f"{origin}: more than {MAX_VALUES} values once its aliases "
+                              "are expanded")
+        if isinstance(node, MappingNode):
+            stack.extend(x for pair in node.value for x in pair)
+        elif isinstance(node, SequenceNode):
+            stack.extend(node.value)
+
+
 def parse_yaml(text: str, origin: str, *, allow_empty: bool = False) -> dict[str, Any]:
     """One YAML document -> its top-level mapping (`{}` for an empty one if allowed)."""
     loader = StrictLoader(text, origin)
@@ -73,6 +92,7 @@ def parse_yaml(text: str, origin: str, *, allow_empty: bool = False) -> dict[str
         node = loader.get_single_node()
         if node is not None:
             _refuse_duplicates(node, origin)
+            _refuse_expansion(node, origin)
         data = None if node is None else loader.construct_document(node)
     except ConfigError:
         raise

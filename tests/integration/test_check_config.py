@@ -178,6 +178,8 @@ MALFORMED = [  # (name, file bytes, text the one error line must contain)
     ("duplicate in a list item", b"controller:\n  law:\n    joints:\n      - {k1: 1, k1: 2}\n"
      b"      - {}\n", "controller.law.joints[0].k1: duplicate key"),
     ("too large", b"sim: {duration: 1.0}\n" + b"# padding\n" * 30000, "above the limit"),
+    ("alias expansion", b"trajectory:\n  kind: sines\n  sines: [&b [&a {amplitude: 0.0}"
+     + b", *a" * 999 + b"]" + b", *b" * 999 + b"]\n", "once its aliases are expanded"),
     ("empty", b"", "the file is empty"),
     ("null document", b"~\n", "the file is empty"),
     ("only comments", b"# truncated\n", "the file is empty"),
