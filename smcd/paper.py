@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from . import paper_baseline
 from .config import load_config
 from .sim import SERIES, simulate, with_overrides
 
@@ -207,7 +208,10 @@ def changes(rows: list[dict[str, str]], baseline: dict[str, Any] | None) -> list
 
 def write_report(res: dict, out: Path, feedforward: tuple[np.ndarray, np.ndarray] | None = None,
                  baseline: dict[str, Any] | None = None,
-                 baseline_name: str = "the previous reading") -> Path:
+                 baseline_name: str = "the previous reading",
+                 ct_pd: dict[str, Any] | None = None) -> Path:
+    """`ct_pd`: `paper_baseline.run_baseline()`'s results, for the section comparing
+    DPRL-MTSM with computed-torque PD (left out when None)."""
     from .commands.bounds import compute as bounds
     from .plots import plot_compare, plot_run, plot_torque_envelope
 
@@ -260,7 +264,10 @@ def write_report(res: dict, out: Path, feedforward: tuple[np.ndarray, np.ndarray
         "- PRL for comparison: s' = -k1 |s|^0.5 sgn s (k = k_i1, alpha = 0.5);",
         "- classic TSM: s = e' + c2 |e|^a sgn e (the joint's linear gain as c);",
         "- `known` subtracts the true p as the paper does; `observer` subtracts the momentum "
-        "observer's estimate (K = 200 rad/s); `none` subtracts nothing.",
+        "observer's estimate, its gain set by the state estimator (the Kalman filter of "
+        "docs/control.md: K = 109 rad/s at 1 ms); `none` subtracts nothing;",
+        "- beyond the paper, the daemon's defaults: the law reads the Kalman filter's state and "
+        "the fractional reaching term has a boundary layer delta = 0.01 (docs/control.md).",
         "",
         "## The paper's claims",
         "",
@@ -310,6 +317,7 @@ def write_report(res: dict, out: Path, feedforward: tuple[np.ndarray, np.ndarray
         "![phase](figures/paper-1ms-observer/phase.png)",
         "![disturbance](figures/paper-1ms-observer/disturbance.png)",
         "",
+        *(paper_baseline.section(ct_pd, figs) if ct_pd else []),
         "## Finite-time bounds (`smcd bounds`)",
         "",
         "| quantity | " + " | ".join(r["name"] for r in b) + " |",
@@ -321,5 +329,6 @@ def write_report(res: dict, out: Path, feedforward: tuple[np.ndarray, np.ndarray
     path = out / "paper.md"
     path.write_text("\n".join(md))
     (out / "metrics.json").write_text(json.dumps(
-        {k: v[1] for k, v in res.items()} | {"claims": rows}, indent=2) + "\n")
+        {k: v[1] for k, v in res.items()} | {"claims": rows}
+        | ({"ct-pd/" + k: v[1] for k, v in ct_pd.items()} if ct_pd else {}), indent=2) + "\n")
     return path

@@ -27,6 +27,7 @@ def run(args: argparse.Namespace) -> int:
     from .. import plots  # noqa: F401  (the report's figures: fail now, not after the runs)
     from ..errors import ConfigError
     from ..paper import claims, feedforward_torque, run_all, write_report
+    from ..paper_baseline import run_baseline
 
     baseline = None
     if args.baseline is not None:
@@ -35,9 +36,10 @@ def run(args: argparse.Namespace) -> int:
         except (OSError, ValueError) as err:
             raise ConfigError("--baseline", f"{args.baseline}: {err}") from err
     res = run_all(workers=max(1, args.workers), progress=Progress("paper: simulations"))
+    ct_pd = run_baseline(workers=max(1, args.workers))
     ff = feedforward_torque()
     path = write_report(res, args.out, ff, baseline,
-                        f"`{args.baseline.name}`" if args.baseline else "")
+                        f"`{args.baseline.name}`" if args.baseline else "", ct_pd)
     for r in claims(res, ff):
         print(f"[{r['verdict']}] {r['claim']} ({r['setting']}): {r['measured']}")
     print(f"report: {path}")

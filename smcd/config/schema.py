@@ -103,7 +103,8 @@ class ControllerCfg:
         choices=("known", "observer", "none"),
         doc="p_hat in eq (27): the true p (paper; simulation only), the observer, or zero"))
     observer_gain: float = field(default=200.0, metadata=spec(
-        0.0, doc="momentum-observer bandwidth K [rad/s]"))
+        0.0, doc="momentum-observer bandwidth K [rad/s] with the `drive` estimator (with "
+                 "`kalman` the filter sets it)"))
     torque_limit: tuple[float, ...] = field(default=(300.0, 150.0), metadata=spec(
         0.0, doc="per-joint saturation [N m]"))
     slew_limit: float | None = field(default=None, metadata=spec(

@@ -80,9 +80,13 @@ def test_paper_report(tmp_path):
     md = (tmp_path / "paper.md").read_text()
     assert "## The paper's claims" in md and "Table 1" in md
     for fig in ("compensation-1ms.png", "sgn-vs-tanh.png", "mtsm-vs-tsm.png", "dprl-vs-prl.png",
-                "loads.png", "paper-1ms-observer/tracking.png"):
+                "loads.png", "paper-1ms-observer/tracking.png", "baseline-ct-pd.png"):
         assert (tmp_path / "figures" / fig).exists(), fig
-    claims = json.loads((tmp_path / "metrics.json").read_text())["claims"]
+    assert "## DPRL-MTSM against computed-torque PD" in md
+    assert "CT-PD, preset | realistic" in md and "DPRL-MTSM, paper gains | ideal" in md
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert any(k.startswith("ct-pd/CT-PD, preset/realistic/") for k in metrics)
+    claims = metrics["claims"]
     assert len(claims) == 10 and all(c["verdict"] for c in claims)
     assert "report:" in p.stdout
 
