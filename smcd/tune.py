@@ -366,6 +366,14 @@ def held_out(cfg: Config, tuned: dict[str, Any], workers: int = 2) -> dict[str, 
         return {n: (m, s, sat) for n, m, s, sat in pool.map(_held_out_run, jobs)}
 
 
+def start_name(cfg: Config) -> str:
+    """What the search started from, for reports: the paper's gains or another config's."""
+    paper = load_config().controller
+    c = cfg.controller
+    same = c.law == paper.law and c.estimator == paper.estimator
+    return "paper" if same else "start"
+
+
 def write_report(state: TuneState, space: Space, cfg: Config, tuned: dict[str, Any],
                  results: dict[str, Any], out: Path, yaml_path: Path) -> tuple[Path, dict]:
     from . import plots  # selects the Agg backend; says if the extra is missing
@@ -373,6 +381,7 @@ def write_report(state: TuneState, space: Space, cfg: Config, tuned: dict[str, A
     plt, plot_compare = plots.plt, plots.plot_compare
 
     out.mkdir(parents=True, exist_ok=True)
+    start = start_name(cfg)
     h = np.array(state.history)
     fig, ax = plt.subplots(figsize=(7, 3.5))
     ax.semilogy(h[:, 0], h[:, 1], label="best so far")
@@ -388,7 +397,7 @@ def write_report(state: TuneState, space: Space, cfg: Config, tuned: dict[str, A
     for name, (desc, _) in HELD_OUT.items():
         p_m, p_s, p_sat = results[f"{name}/paper"]
         t_m, t_s, t_sat = results[f"{name}/tuned"]
-        plot_compare({"paper gains": p_s, "tuned gains": t_s}, names, out / f"{name}.png",
+        plot_compare({f"{start} gains": p_s, "tuned gains": t_s}, names, out / f"{name}.png",
                      f"held out: {desc}")
         pr = [j["rmse_pos_after_2s"] for j in p_m["joints"]]
         tr = [j["rmse_pos_after_2s"] for j in t_m["joints"]]
@@ -424,22 +433,23 @@ def write_report(state: TuneState, space: Space, cfg: Config, tuned: dict[str, A
         f"Seed {state.seed}, {state.generation} CMA-ES generations of {cfg.tune.popsize} "
         f"candidates over {len(scenarios(cfg, state.seed))} scenarios each "
         f"({state.elapsed:.0f} s). Best objective {state.best_f:.4g} "
-        f"(paper gains: {state.history[0][1]:.4g}). Tuned config: `{yaml_path.name}`.",
+        f"({start} gains: {state.history[0][1]:.4g}). Tuned config: `{yaml_path.name}`."
+        + ("" if start == "paper" else " \"start\": the input config's gains."),
         "",
         "Held-out scenarios use the single-arm simulator (RK4 at the config's sub-step, 10 s),"
         f" none of them seen by the search; search and held-out runs measure {sensing}.",
         "",
-        "| scenario | what | RMSE e after 2 s, paper j1 / j2 [rad] | tuned j1 / j2 [rad] | "
-        "improvement | chattering paper -> tuned | torque_noise_rms j1 / j2, paper -> tuned "
+        f"| scenario | what | RMSE e after 2 s, {start} j1 / j2 [rad] | tuned j1 / j2 [rad] | "
+        f"improvement | chattering {start} -> tuned | torque_noise_rms j1 / j2, {start} -> tuned "
         "[N m] | saturated cycles |",
         "|---|---|---|---|---|---|---|---|",
         *rows,
         "",
         ("Target met: at least 30 % lower RMSE after 2 s on every held-out scenario at no more "
-         f"chattering, and no more torque noise than the paper's gains (or at most {cap} N m)."
+         f"chattering, and no more torque noise than the {start} gains (or at most {cap} N m)."
          if ok else "Target NOT met on every held-out scenario: see the table."),
         "",
-        "| parameter | paper | tuned |",
+        f"| parameter | {start} | tuned |",
         "|---|---|---|",
         *[f"| {n}{'' if j < 0 else f' (joint {j + 1})'} | {p:.4g} | {v:.4g} |"
           for (n, j, *_), p, v in zip(space.params, space.of_config(cfg), vals)],

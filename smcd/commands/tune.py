@@ -47,7 +47,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import require
-    from ..tune import held_out, loads_override, tune, tuned_config_text, write_report
+    from ..tune import (
+        held_out,
+        loads_override,
+        start_name,
+        tune,
+        tuned_config_text,
+        write_report,
+    )
 
     require("cma", "tune", "smcd tune")
     require("matplotlib", "plots", "smcd tune's report")
@@ -81,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write("\n")
     overlay = space.overlay(space.decode(state.best_x), cfg)
     header = (f"# smcd tune: seed {state.seed}, {state.generation} generations, best objective "
-              f"{state.best_f:.6g} (paper gains {state.history[0][1]:.6g}).\n")
+              f"{state.best_f:.6g} ({start_name(cfg)} gains {state.history[0][1]:.6g}).\n")
     args.output.write_text(tuned_config_text(args.config, overlay, header))
     summary: dict[str, Any] = {"output": str(args.output), "generations": state.generation,
                "best_objective": state.best_f, "initial_objective": state.history[0][1],
@@ -96,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
         json.dump(summary, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        print(f"tuned config: {args.output} (objective {state.best_f:.4g}, paper gains "
+        print(f"tuned config: {args.output} (objective {state.best_f:.4g}, {start_name(cfg)} gains "
               f"{state.history[0][1]:.4g})")
         if "held_out" in summary:
             for name, s in summary["held_out"]["scenarios"].items():
