@@ -31,6 +31,9 @@ VARIANTS: dict[str, str] = {
 }
 TORQUE_BANDS = (100.0, 50.0)  # "between -100 N m and 100 N m ... -50 N m and 50 N m"
 PERIODS = (0.01, 0.001)
+# the paper's law as it wrote it: the measured state as it is (observer_gain 200), no
+# boundary layer; the daemon's defaults (Kalman filter, delta = 0.01) are in `paper_baseline`
+PAPER_LAW = {"controller": {"estimator": {"kind": "drive"}, "law": {"delta": 0.0}}}
 COMPENSATIONS = ("known", "observer", "none")
 
 
@@ -70,8 +73,8 @@ def reaching_time(t: np.ndarray, s: np.ndarray, tol: float = 1e-2) -> float | No
 
 
 def _run(run: Run) -> tuple[Run, dict[str, Any], dict[str, np.ndarray]]:
-    cfg = with_overrides(load_config(preset=run.variant), control_period=run.period,
-                         compensation=run.compensation)
+    cfg = with_overrides(load_config(preset=run.variant, overrides=PAPER_LAW),
+                         control_period=run.period, compensation=run.compensation)
     r = simulate(cfg)
     m = r.metrics()
     for i, j in enumerate(m["joints"]):
@@ -264,10 +267,11 @@ def write_report(res: dict, out: Path, feedforward: tuple[np.ndarray, np.ndarray
         "- PRL for comparison: s' = -k1 |s|^0.5 sgn s (k = k_i1, alpha = 0.5);",
         "- classic TSM: s = e' + c2 |e|^a sgn e (the joint's linear gain as c);",
         "- `known` subtracts the true p as the paper does; `observer` subtracts the momentum "
-        "observer's estimate, its gain set by the state estimator (the Kalman filter of "
-        "docs/control.md: K = 109 rad/s at 1 ms); `none` subtracts nothing;",
-        "- beyond the paper, the daemon's defaults: the law reads the Kalman filter's state and "
-        "the fractional reaching term has a boundary layer delta = 0.01 (docs/control.md).",
+        "observer's estimate (K = 200 rad/s); `none` subtracts nothing;",
+        "- the law as the paper writes it, on the arm's exact state: without the daemon's "
+        "Kalman filter and without the boundary layer on |s|^alpha2 (both are defaults of the "
+        "daemon, docs/control.md; the section \"DPRL-MTSM against computed-torque PD\" runs "
+        "them).",
         "",
         "## The paper's claims",
         "",

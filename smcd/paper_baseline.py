@@ -104,11 +104,20 @@ def verdicts(res: dict) -> list[str]:
             ka, kb = f"{a}/realistic/{payload}", f"{b}/realistic/{payload}"
             ra, rb = sum(_rmse(res, ka)), sum(_rmse(res, kb))
             na, nb = sum(_noise(res, ka)), sum(_noise(res, kb))
+            sa, sb = res[ka][1]["saturated_cycles"], res[kb][1]["saturated_cycles"]
             better = "lower" if ra < rb else "higher"
             out.append(
                 f"- {a} vs {b}, realistic sensing, payload {payload}: position RMSE after 2 s "
                 f"(summed over joints) {ra:.2e} vs {rb:.2e} rad, {max(ra, rb) / min(ra, rb):.1f}x "
-                f"{better} for {a}; torque noise {na:.3f} vs {nb:.3f} N m.")
+                f"{better} for {a}; torque noise {na:.3f} vs {nb:.3f} N m; saturated cycles "
+                f"{sa} vs {sb}.")
+    for law in available_laws():
+        cfg = _config(Case(law, "ideal", known))
+        spec = cfg.controller.law
+        if (spec.surface, spec.reaching) == ("linear", "exponential"):
+            g = " and ".join(f"Kp = {j.c2 * j.k2:.3g}, Kd = {j.c2 + j.k2:.3g} ({j.name})"
+                             for j in spec.joints)
+            out.append(f"- {law}: {g}.")
     return out
 
 
@@ -145,7 +154,12 @@ def section(res: dict, figures: Path | None = None) -> list[str]:
         "of docs/control.md) and the same saturation, at 1 ms, 10 s. Sensing: ideal "
         "(`emulator.sim_sensor: false`) or realistic (`true`: 2^20-count encoder, the native "
         f"frame's rounding). Payload: the paper's 2 kg, or {UNKNOWN_LOAD:g} kg on the plant "
-        "with the model still at 2 kg (the observer has to absorb the error).",
+        "with the model still at 2 kg (the observer has to absorb the error). The tuned rows "
+        "come from `smcd tune` on the same scenarios and objective for both laws (docs/tune.md); "
+        "every row runs the daemon's defaults, unlike the sections above: the law reads the "
+        "Kalman filter's state and DPRL has the boundary layer delta = 0.01; "
+        "that objective charges law torque beyond the limit, which the PD's Kp e at the start "
+        "of the paper's run (0.5-1.5 rad of error) produces, so its tuner lowers Kp.",
         "",
         "    smcd paper --out docs/paper                           # this report",
         "    smcd sim --json --config FILE                         # one row: FILE sets the "
