@@ -65,7 +65,7 @@ def with_overrides(cfg: Config, *, control_period: float | None = None,
         data["plant"]["params"]["load"] = load
     if compensation is not None:
         data["controller"]["compensation"] = compensation
-    return build_config(data)
+    return build_config(data, bus=False)  # offline: a control period no bus could carry is fine
 
 
 class _Wire:

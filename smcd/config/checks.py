@@ -17,12 +17,13 @@ if TYPE_CHECKING:
 MAX_REFERENCE_SAMPLES = 100_000  # beyond this the sampling step grows past the control period
 
 
-def check(cfg: Config) -> None:
+def check(cfg: Config, *, bus: bool = True) -> None:
     n = _shape(cfg)
     _daemon(cfg, n)
     _emulator(cfg, n)
     _torque_encodable(cfg)
-    _bus_load(cfg)
+    if bus:
+        _bus_load(cfg)
     key = "daemon.trajectory_file" if cfg.daemon.trajectory_file else "trajectory"
     _reference_within_limits(cfg, daemon_reference(cfg), key)
 

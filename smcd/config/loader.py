@@ -54,7 +54,9 @@ def load_config(path: str | Path | None = None, *, preset: str | None = None,
     return build_config(data)
 
 
-def build_config(data: Mapping[str, Any]) -> Config:
+def build_config(data: Mapping[str, Any], *, bus: bool = True) -> Config:
+    """Build and check a Config; `bus=False` (offline runs: `smcd sim`'s overrides, the
+    tuner) leaves out the bus-load check, which only a run on a bus needs."""
     data = dict(data)
     plant = dict(data.get("plant") or {}) if isinstance(data.get("plant"), Mapping) else None
     if plant is not None and isinstance(data.get("model"), Mapping):
@@ -63,7 +65,7 @@ def build_config(data: Mapping[str, Any]) -> Config:
             plant["params"] = merge(data["model"], params)
             data["plant"] = plant
     cfg = _build(Config, data, "")
-    check(cfg)
+    check(cfg, bus=bus)
     return cfg
 
 

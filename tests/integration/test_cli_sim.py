@@ -93,3 +93,11 @@ def test_short_run_reports_null_for_empty_windows():
     assert j["rmse_pos_after_2s"] is None and j["rmse_vel_after_2s"] is None
     assert j["peak_torque_after_1s"] is None and j["rmse_pos"] > 0
     assert "n/a" in smcd("sim", "--duration", "1").stdout
+
+
+def test_offline_sim_is_not_held_to_the_bus_load():
+    """0.2 ms control would load the default 1 Mbit/s bus far beyond 70 % (smcd run refuses
+    it, tests/integration/test_check_config.py); an offline study may still run it."""
+    out = json.loads(smcd("sim", "--json", "--duration", "0.05", "--control-period",
+                          "0.0002").stdout)
+    assert out["control_period_s"] == 0.0002
