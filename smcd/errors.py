@@ -28,6 +28,11 @@ class InitError(SmcdError):
     """Start-up failed: bus unavailable, drives did not answer, socket in use."""
 
 
+class OutputError(SmcdError):
+    """A file smcd creates (a recording, the control socket) cannot be created or written:
+    exit 1, a runtime failure, not 3, which is for the bus and the drives."""
+
+
 class OperationError(SmcdError):
     """A failure while running (bus send failures, a dead receive thread)."""
 

@@ -280,11 +280,15 @@ class Hil:
     def start_daemon(self, *, timing: str | None = None, duration: float | None = None,
                      record: str | Path | None = None, stats_json: bool = True,
                      config: str | Path | None = None, extra: Sequence[str] = (),
-                     name: str = "daemon") -> Child:
-        """Start `smcd run` on the bus (no control socket); READY=1 and STATUS= arrive on a
-        notify socket this process owns (`wait_ready`, `poll_notify`)."""
+                     name: str = "daemon", control_socket: str | Path | None = None
+                     ) -> Child:
+        """Start `smcd run` on the bus (a control socket only at `control_socket`); READY=1
+        and STATUS= arrive on a notify socket this process owns (`wait_ready`,
+        `poll_notify`)."""
         cfg = config or self._need_bus()
-        args = ["run", "--config", str(cfg), *self._preset(), "--no-control-socket"]
+        sock = (["--socket", str(control_socket)] if control_socket is not None
+                else ["--no-control-socket"])
+        args = ["run", "--config", str(cfg), *self._preset(), *sock]
         if timing:
             args += ["--timing", timing]
         if duration is not None:

@@ -1,5 +1,6 @@
 """`smcd run`: the control daemon (docs/daemon.md). Exit codes: 0 stopped cleanly, 1 runtime
-failure, 2 config error, 3 bus or drives unavailable, 4 stopped in a latched FAULT."""
+failure (also: the recording or the control socket cannot be created), 2 config error, 3 bus
+or drives unavailable, 4 stopped in a latched FAULT."""
 
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
     from ..bus import CanBus, open_bus
     from ..config import factory, load_config
     from ..daemon import Daemon, check_config, default_socket_path
+    from ..daemon.control import check_socket_path, prepare_socket_dir
 
     overrides: dict = {"daemon": {}}
     if args.timing:
@@ -51,6 +53,9 @@ def run(args: argparse.Namespace) -> int:
     sock = None
     if not args.no_control_socket:
         sock = args.socket or cfg.daemon.control_socket or default_socket_path()
+        # before the bus is opened: a path that cannot be bound, or an unsafe directory
+        check_socket_path(sock, "--socket" if args.socket else "daemon.control_socket")
+        prepare_socket_dir(sock)
     profile = factory.controller_profile(cfg)
     bus = CanBus(open_bus(cfg.bus, profile.can_filters()), name=cfg.bus.channel)
     recorder = None

@@ -32,8 +32,9 @@ from ..protocol import (
     StatusBits,
 )
 from ..rt import Realtime
+from .control import COMMANDS, RequestError, finite
 from .notify import Notifier, watchdog_interval_s
-from .reference import Blend, LiveReference, MoveRefused, load_csv, plan_move
+from .reference import MAX_MOVE_TIME_S, Blend, LiveReference, MoveRefused, load_csv, plan_move
 from .states import FAULT_TEXT, HEARTBEAT_STATE, Fault, State
 from .stats import LoopStats
 
@@ -130,6 +131,10 @@ class Daemon:
         self._requests: collections.deque[tuple[dict, threading.Event, list]] = (
             collections.deque())
         self._arm_requested = d.auto_arm
+        self.request_errors = 0  # commands that raised on the loop thread (logged)
+        self._move_lock = threading.Lock()  # one move planned at a time
+        self._pending_move: _PendingMove | None = None  # planned, for the loop to swap in
+        self._move_lead_s = MOVE_LEAD_S
         self._steps: list[Any] = []
         self._step_started = 0
         self._step_seen: list[int] = []
@@ -182,10 +187,17 @@ class Daemon:
         self._reload = True
 
     def handle(self, req: dict[str, Any], timeout: float = 2.0) -> dict[str, Any]:
-        """Control socket commands. `status` answers at once (read-only); the others run on
-        the loop thread between cycles and this waits for their answer."""
-        if req.get("cmd") == "status":
+        """Control socket commands (on the caller's thread). `status` answers at once
+        (read-only); `move` is checked and planned here, and the loop swaps the ready plan in
+        at a cycle boundary; the others run on the loop thread between cycles. Each waits
+        for its answer."""
+        cmd = req.get("cmd")
+        if cmd == "status":
             return {"ok": True, **self.status()}
+        if cmd == "move":
+            return self._plan_move(req, timeout)
+        if cmd not in COMMANDS:
+            return {"ok": False, "error": f"unknown command {cmd!r}"}
         done = threading.Event()
         box: list[dict[str, Any]] = []
         self._requests.append((req, done, box))
@@ -212,8 +224,10 @@ class Daemon:
             "bus": {"rx": self.bus.rx, "tx": self.bus.tx, "tx_failures": self.bus.tx_failures,
                     "error_frames": self.bus.error_frames, "bus_off": self.bus.bus_off,
                     "error_passive": self.bus.error_passive},
-            "recorder": None if self.recorder is None else {
-                "submitted": self.recorder.submitted, "dropped": self.recorder.dropped},
+            "recorder": None if self.recorder is None else self._recorder_status(),
+            "control": None if self._server is None else {
+                "requests": self._server.requests, "rejected": self._server.rejected,
+                "errors": self._server.errors + self.request_errors},
             "reloads": self.reloads, "reload_errors": self.reload_errors,
             "realtime": self.rt_report,
         }
@@ -301,7 +315,10 @@ class Daemon:
         self._housekeeping(now)
         st = self.state
         if st in _RUNNING:
-            self._cycle()
+            try:
+                self._cycle()
+            except Exception as err:  # a fault, never a crash of the loop
+                self._cycle_failed(err)
         elif st == State.WAIT_DRIVES:
             self._wait_tick()
             self._arming_step()
@@ -476,7 +493,14 @@ class Daemon:
         ctrl = self.ctrl
         if self.state == State.ARMED:
             self._arming_cycle(t, q1, q2)
-        tau1, tau2 = ctrl.step(t, q1, q2, dq1, dq2)
+        pend = self._pending_move
+        if pend is not None and k >= pend.k0:
+            self._swap_move(pend)
+        try:
+            tau1, tau2 = ctrl.step(t, q1, q2, dq1, dq2)
+        except (ArithmeticError, ValueError) as err:  # x ** a overflows: no finite torque
+            self._enter_fault(Fault.NOT_FINITE, f"law raised {err!r}")
+            return
         if not (math.isfinite(tau1) and math.isfinite(tau2)):
             self._enter_fault(Fault.NOT_FINITE, f"law output ({tau1!r}, {tau2!r})")
             return
@@ -763,6 +787,10 @@ class Daemon:
                 box.append(self._command(req))
             except (ValueError, TypeError, KeyError) as err:
                 box.append({"ok": False, "error": str(err)})
+            except Exception as err:  # answered and counted; the loop goes on
+                self.request_errors += 1
+                log.exception("control command %r failed", req.get("cmd"))
+                box.append({"ok": False, "error": f"internal error: {err!r}"})
             done.set()
 
     def _command(self, req: dict[str, Any]) -> dict[str, Any]:
@@ -800,32 +828,89 @@ class Daemon:
             self._arm_requested = False
             self._steps = []
             return {"ok": True, "state": self.state.name}
-        if cmd == "move":
-            return self._move(req)
         raise ValueError(f"unknown command {cmd!r}")
 
-    def _move(self, req: dict[str, Any]) -> dict[str, Any]:
-        if self.state != State.RUNNING:
-            return {"ok": False, "error": f"moves need RUNNING, state is {self.state.name}"}
+    # -- moves (planned on the requesting thread, swapped in by the loop) ----------------
+    def _move_args(self, req: dict[str, Any]) -> tuple[list[float], float | None]:
         to = req.get("to")
-        if not isinstance(to, (list, tuple)) or len(to) != self.n:
-            return {"ok": False, "error": f"'to' must be a list of {self.n} positions"}
-        goal = [float(x) for x in to]
+        if not isinstance(to, list) or len(to) != self.n:
+            raise RequestError(f"'to' must be a list of {self.n} positions")
+        goal = [finite(x, f"to[{j}]") for j, x in enumerate(to)]
         T = req.get("time")
-        t0 = (self._k + 1 - self._arm_k) * self.period  # the next cycle's time
-        d = self.dcfg
+        return goal, None if T is None else finite(T, "time", 0.0, MAX_MOVE_TIME_S)
+
+    def _plan_move(self, req: dict[str, Any], timeout: float) -> dict[str, Any]:
+        """Plan a move from the reference's state at a cycle `_move_lead_s` ahead, off the
+        loop thread; hand it over and wait until the loop swapped it in at that cycle (the
+        plan is redone further ahead if it was not ready in time)."""
         try:
-            move = plan_move(self.ctrl.reference.sample(t0), t0, goal,
-                             None if T is None else float(T), vmax=d.move_max_velocity,
-                             amax=d.move_max_acceleration, qmin=d.position_min,
-                             qmax=d.position_max)
-        except MoveRefused as err:
-            log.warning("move to %s refused: %s", goal, err)
-            return {"ok": False, "error": f"move refused: {err}"}
-        self.live.move(move)
+            goal, T = self._move_args(req)
+        except RequestError as err:
+            return {"ok": False, "error": str(err)}
+        end = time.monotonic() + timeout
+        if not self._move_lock.acquire(timeout=timeout):
+            return {"ok": False, "error": "another move is being planned"}
+        try:
+            for _ in range(4):
+                if self.state != State.RUNNING:
+                    return {"ok": False,
+                            "error": f"moves need RUNNING, state is {self.state.name}"}
+                arm_k = self._arm_k
+                k0 = self._k + max(2, math.ceil(self._move_lead_s / self.period))
+                t0 = (k0 - arm_k) * self.period
+                d = self.dcfg
+                started = time.monotonic()
+                try:
+                    move = plan_move(self.ctrl.reference.sample(t0), t0, goal, T,
+                                     vmax=d.move_max_velocity, amax=d.move_max_acceleration,
+                                     qmin=d.position_min, qmax=d.position_max)
+                except MoveRefused as err:
+                    log.warning("move to %s refused: %s", goal, err)
+                    return {"ok": False, "error": f"move refused: {err}"}
+                took = time.monotonic() - started
+                if self._k < k0 - 1:
+                    return self._hand_over(_PendingMove(move, k0, arm_k), end)
+                # the loop got there first: plan further ahead
+                self._move_lead_s = max(2 * self._move_lead_s, 3 * took)
+                log.info("move planned too late (%.1f ms); lead now %.0f ms", took * 1e3,
+                         self._move_lead_s * 1e3)
+            return {"ok": False, "error": "the move could not be planned ahead of the loop"}
+        finally:
+            self._move_lock.release()
+
+    def _hand_over(self, pend: _PendingMove, end: float) -> dict[str, Any]:
+        self._pending_move = pend
+        while not pend.done.wait(0.02):
+            if (time.monotonic() > end or self.state != State.RUNNING
+                    or self._arm_k != pend.arm_k) and pend.claim.acquire(blocking=False):
+                self._pending_move = None  # the loop will not take it now
+                return {"ok": False, "error": "move not started: the loop left RUNNING "
+                        f"(state {self.state.name}) or did not answer"}
+        m = pend.move
+        log.info("move to %s over %.3f s from t=%.3f", list(m.goal), m.T, m.t0)
+        return {"ok": True, "to": list(m.goal), "time": m.T, "t0": m.t0}
+
+    def _swap_move(self, pend: _PendingMove) -> None:
+        """Loop thread, at the cycle boundary the move was planned for."""
+        if not pend.claim.acquire(blocking=False):
+            return  # the requester gave up on it
+        self._pending_move = None
+        self.live.move(pend.move)
         self.ctrl.reference = self.live
-        log.info("move to %s over %.3f s from t=%.3f", goal, move.T, t0)
-        return {"ok": True, "to": goal, "time": move.T, "t0": t0}
+        pend.done.set()
+
+    def _cycle_failed(self, err: Exception) -> None:
+        """An exception out of a control cycle: latch FAULT (zero torque), never crash."""
+        log.exception("control cycle %d failed", self._k)
+        if self.state in _RUNNING:  # else it failed after latching a fault: zero sent
+            self._enter_fault(Fault.CYCLE_ERROR, repr(err))
+
+    def _recorder_status(self) -> dict[str, Any]:
+        rec = self.recorder
+        err = getattr(rec, "error", None)
+        return {"submitted": rec.submitted, "dropped": rec.dropped,
+                "write_errors": getattr(rec, "write_errors", 0),
+                "error": None if err is None else str(err)}
 
     def _reload_gains(self) -> None:
         if self.config_path is None:
@@ -849,6 +934,21 @@ class Daemon:
         if self.recorder is not None:
             self.recorder.log(self._epoch(), 2, f"reloaded gains from {self.config_path}",
                               "smcd.daemon")
+
+
+MOVE_LEAD_S = 0.05  # a move starts this far ahead of its request (planning takes ~10 ms)
+
+
+class _PendingMove:
+    """A planned move for cycle `k0`; whoever takes `claim` first owns it (the loop swaps it
+    in, or the requester withdraws it)."""
+
+    __slots__ = ("move", "k0", "arm_k", "claim", "done")
+
+    def __init__(self, move: Any, k0: int, arm_k: int) -> None:
+        self.move, self.k0, self.arm_k = move, k0, arm_k
+        self.claim = threading.Lock()
+        self.done = threading.Event()
 
 
 def _state_name(state: DriveState | None) -> str | None:

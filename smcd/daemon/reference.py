@@ -10,6 +10,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..control.trajectory import Sample, min_jerk
 from ..errors import ConfigError
 
@@ -147,30 +149,37 @@ class Quintic:
             coef.append((x0, dx0, ddx0 / 2, c3, c4, c5))
         return cls(t0, T, tuple(coef), tuple(p1))
 
+    @staticmethod
+    def _eval(c: tuple[float, ...], u):
+        """(q, dq, ddq) of one joint's polynomial at u = t - t0 (a float or an ndarray)."""
+        c0, c1, c2, c3, c4, c5 = c
+        return (c0 + u * (c1 + u * (c2 + u * (c3 + u * (c4 + u * c5)))),
+                c1 + u * (2 * c2 + u * (3 * c3 + u * (4 * c4 + u * 5 * c5))),
+                2 * c2 + u * (6 * c3 + u * (12 * c4 + u * 20 * c5)))
+
     def sample(self, t: float) -> Sample:
         if t >= self.t0 + self.T:
             z = (0.0,) * len(self.goal)
             return self.goal, z, z
         u = max(0.0, t - self.t0)
-        q, dq, ddq = [], [], []
-        for c0, c1, c2, c3, c4, c5 in self.coef:
-            q.append(c0 + u * (c1 + u * (c2 + u * (c3 + u * (c4 + u * c5)))))
-            dq.append(c1 + u * (2 * c2 + u * (3 * c3 + u * (4 * c4 + u * 5 * c5))))
-            ddq.append(2 * c2 + u * (6 * c3 + u * (12 * c4 + u * 20 * c5)))
-        return tuple(q), tuple(dq), tuple(ddq)
+        q, dq, ddq = zip(*(self._eval(c, u) for c in self.coef))
+        return q, dq, ddq
 
     def peaks(self, n: int = 400) -> tuple[list[float], list[float], list[float], list[float]]:
-        """Per joint min/max position and peak |velocity|, |acceleration| (sampled)."""
-        k = len(self.goal)
-        lo, hi, vmax, amax = [math.inf] * k, [-math.inf] * k, [0.0] * k, [0.0] * k
-        for i in range(n + 1):
-            q, dq, ddq = self.sample(self.t0 + self.T * i / n)
-            for j in range(k):
-                lo[j] = min(lo[j], q[j])
-                hi[j] = max(hi[j], q[j])
-                vmax[j] = max(vmax[j], abs(dq[j]))
-                amax[j] = max(amax[j], abs(ddq[j]))
+        """Per joint min/max position and peak |velocity|, |acceleration| (sampled at n + 1
+        points, all at once: planning runs beside the loop and must not hold the GIL long)."""
+        u = np.linspace(0.0, self.T, n + 1)
+        lo, hi, vmax, amax = [], [], [], []
+        for c in self.coef:
+            q, dq, ddq = self._eval(c, u)
+            lo.append(float(q.min()))
+            hi.append(float(q.max()))
+            vmax.append(float(np.abs(dq).max()))
+            amax.append(float(np.abs(ddq).max()))
         return lo, hi, vmax, amax
+
+
+MAX_MOVE_TIME_S = 120.0  # the longest move planned (and searched for)
 
 
 class MoveRefused(ValueError):
@@ -205,7 +214,7 @@ def plan_move(now: Sample, t0: float, goal: Sequence[float], duration: float | N
     if duration is None:
         # from a moving reference the peak rates are not monotonic in T: scan, then refine
         T, move, found = 0.02, None, False
-        while T < 120.0:
+        while T < MAX_MOVE_TIME_S:
             move, found = within(T)
             if found:
                 break
@@ -222,8 +231,9 @@ def plan_move(now: Sample, t0: float, goal: Sequence[float], duration: float | N
             else:
                 lo_T = mid
     else:
-        if not (math.isfinite(duration) and duration > 0):
-            raise MoveRefused(f"move time {duration!r} must be > 0")
+        if not (math.isfinite(duration) and 0 < duration <= MAX_MOVE_TIME_S):
+            raise MoveRefused(f"move time {duration!r} must be > 0 and at most "
+                              f"{MAX_MOVE_TIME_S:g} s")
         move, ok = within(duration)
         if not ok:
             _, _, vp, ap = move.peaks()

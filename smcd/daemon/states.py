@@ -42,6 +42,7 @@ class Fault(IntEnum):
     DRIVE_STATUS_TIMEOUT = 14  # no drive status within drive_status_timeout_ms
     ARMING_TIMEOUT = 15  # drives did not reach ENABLED within arming_timeout_s
     ENCODE = 16  # a torque could not be encoded (outside the frame's range)
+    CYCLE_ERROR = 17  # an unexpected exception in a control cycle (logged with traceback)
 
 
 FAULT_TEXT: dict[Fault, str] = {
@@ -62,4 +63,5 @@ FAULT_TEXT: dict[Fault, str] = {
     Fault.DRIVE_STATUS_TIMEOUT: "no drive status within the drive status timeout",
     Fault.ARMING_TIMEOUT: "drives did not report enabled within the arming timeout",
     Fault.ENCODE: "a torque command could not be encoded",
+    Fault.CYCLE_ERROR: "an unexpected error in the control cycle (see the log)",
 }

@@ -256,19 +256,32 @@ class RecorderThread:
         else:
             self._drain()
         self._check_drops(final=True)
-        for name, data in (metadata or {}).items():
-            self.writer.add_metadata(name, data)
-        self.writer.add_metadata(
-            sc.METADATA_RECORDER,
-            {
-                "submitted": str(self.submitted),
-                "written": str(self.written),
-                "dropped": str(self.dropped),
-                "drop_bursts": str(self.drop_bursts),
-                "write_errors": str(self.write_errors),
-            },
-        )
-        self.writer.close()
+        try:
+            for name, data in (metadata or {}).items():
+                self.writer.add_metadata(name, data)
+            self.writer.add_metadata(
+                sc.METADATA_RECORDER,
+                {
+                    "submitted": str(self.submitted),
+                    "written": str(self.written),
+                    "dropped": str(self.dropped),
+                    "drop_bursts": str(self.drop_bursts),
+                    "write_errors": str(self.write_errors),
+                },
+            )
+        except Exception as err:  # a full disk must not turn a clean stop into a crash
+            self._failed(err, "recorder: cannot write the summary metadata")
+        try:
+            self.writer.close()
+        except Exception as err:
+            self._failed(err, "recorder: cannot finish the recording")
+
+    def _failed(self, err: BaseException, what: str) -> None:
+        self.write_errors += 1
+        if self.error is None:
+            self.error = err
+        logger.error("%s: %s (the recording is incomplete)", what, err,
+                     exc_info=logger.isEnabledFor(logging.DEBUG))
 
     @property
     def closed(self) -> bool:

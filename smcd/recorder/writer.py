@@ -15,6 +15,7 @@ power loss.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -26,7 +27,7 @@ from typing import IO, Any
 from mcap.writer import CompressionType, Writer
 
 from .. import __version__
-from ..errors import InitError
+from ..errors import OutputError
 from . import schemas as sc
 
 logger = logging.getLogger(__name__)
@@ -85,14 +86,22 @@ class RecordingWriter:
             try:
                 self._stream: IO[bytes] = open(file, "wb")  # noqa: SIM115 (closed in close())
             except OSError as err:
-                raise InitError(f"cannot open recording {os.fspath(file)!r}: {err}") from err
+                raise OutputError(f"cannot open recording {os.fspath(file)!r}: "
+                                  f"{err.strerror or err}") from err
         else:
             self._stream = file  # type: ignore[assignment]
         self._writer = Writer(
             self._stream, chunk_size=chunk_size, compression=_COMPRESSION[compression]
         )
-        self._writer.start(profile=profile, library=f"smcd {__version__}")
-        self._stream.flush()  # a reader sees a valid (empty) recording from the start
+        try:
+            self._writer.start(profile=profile, library=f"smcd {__version__}")
+            self._stream.flush()  # a reader sees a valid (empty) recording from the start
+        except OSError as err:  # /dev/full, a full disk
+            if self._owns_stream:
+                with contextlib.suppress(OSError):  # the same error again; raised below
+                    self._stream.close()
+            raise OutputError(f"cannot write recording {getattr(file, 'name', file)!r}: "
+                              f"{err.strerror or err}") from err
         self.joint_names = tuple(joint_names)
         self._joint_fmt = [
             '{"name":%s,' % json.dumps(name) + '"position":%r,"velocity":%r,"effort":%r}'  # noqa: UP031 (%-format is the fast path)
@@ -344,13 +353,22 @@ class RecordingWriter:
         """Write the last chunk, the summary and the footer; close the file if we opened it."""
         if self._closed:
             return
-        self._writer.finish()
+        failure: OSError | None = None
+        try:
+            self._writer.finish()
+            self._stream.flush()
+            if self._fsync:
+                os.fsync(self._stream.fileno())
+        except OSError as err:  # the file is closed all the same, then the error raised
+            failure = err
         self._closed = True
-        self._stream.flush()
-        if self._fsync:
-            os.fsync(self._stream.fileno())
         if self._owns_stream:
-            self._stream.close()
+            try:
+                self._stream.close()
+            except OSError as err:
+                failure = failure or err
+        if failure is not None:
+            raise failure
 
     @property
     def closed(self) -> bool:

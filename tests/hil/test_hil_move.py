@@ -1,0 +1,66 @@
+"""`smcd ctl move` against a daemon that drives the emulator in a separate process: the move is
+planned beside the loop, which keeps its cycle, so neither the daemon's feedback watchdogs
+nor the emulated drives' command watchdog (50 ms) trip, in realtime and in lockstep."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+from hil_helpers import LOCKSTEP, REALTIME, emulator_summary
+
+from smcd.config.loader import merge
+from smcd.hil import Hil
+
+pytestmark = pytest.mark.hil
+
+GOALS = ((0.5, 0.2), (1.2, -0.3), (0.8, 0.4))
+
+
+def ctl(sock, *args):
+    return subprocess.run([sys.executable, "-m", "smcd.cli", "ctl", "--socket", str(sock),
+                           "--json", *args], capture_output=True, text=True, timeout=30)
+
+
+@pytest.mark.parametrize("mode", ["realtime", "lockstep"])
+def test_moves_during_a_run_do_not_trip_any_watchdog(tmp_path, mode):
+    sock = tmp_path / "ctl.sock"
+    # the drives' command watchdog at its default, 50 ms, in both modes (LOCKSTEP relaxes
+    # the wall-clock one for other tests)
+    over = merge(REALTIME if mode == "realtime" else LOCKSTEP,
+                 {"daemon": {"move_max_velocity": 3.0, "move_max_acceleration": 10.0},
+                  "emulator": {"drive_watchdog_ms": 50.0, "wall_watchdog_ms": 50.0}})
+    answers = []
+    with Hil(tmp_path, overrides=over) as hil:
+        hil.start_emulator(mode=mode)
+        hil.start_daemon(timing=mode, duration=None, record=None, control_socket=sock)
+        hil.wait_ready()
+        for goal in GOALS:
+            r = ctl(sock, "move", "--to", ",".join(map(str, goal)))
+            assert r.returncode == 0, r.stderr
+            answers.append(json.loads(r.stdout))
+            hil.check()
+        # the last goal is reached and held (state, not time: lockstep runs at its own pace)
+        deadline = time.monotonic() + 30
+        while True:
+            status = json.loads(ctl(sock, "status").stdout)
+            q = [j["q"] for j in status["joints"]]
+            if q == pytest.approx(list(GOALS[-1]), abs=0.02) or time.monotonic() > deadline:
+                break
+            hil.check()
+            time.sleep(0.1)
+        codes = hil.close()
+    emu = emulator_summary((tmp_path / "emulator.stdout").read_text())
+    assert codes["daemon"] == 0, (tmp_path / "daemon.stderr").read_text()[-2000:]
+    assert status["state"] == "RUNNING" and status["faults"] == [], status["faults"]
+    assert all(a["ok"] and 0 < a["time"] < 5 for a in answers), answers
+    assert [a["to"] for a in answers] == [list(g) for g in GOALS]
+    # one after the other, each starting after the previous answer
+    assert answers[0]["t0"] < answers[1]["t0"] < answers[2]["t0"]
+    assert emu is not None
+    assert emu["watchdog_trips"] == 0, emu
+    assert [d["state"] for d in emu["drives"]] == ["DISABLED", "DISABLED"], emu  # by the stop
+    assert q == pytest.approx(list(GOALS[-1]), abs=0.02), q
