@@ -20,6 +20,7 @@ import itertools
 import logging
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -420,6 +421,21 @@ class Hil:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+def tmpfs_argv(mountpoint, options: str, argv: list[str]) -> list[str] | None:
+    """`argv` run in a private mount namespace with a fresh tmpfs (`options`, e.g. "ro" or
+    "size=128k") on `mountpoint`: a real read-only or full file system for one child. None
+    where this machine does not allow it (no unshare, no mount permission)."""
+    if shutil.which("unshare") is None:
+        return None
+    probe = subprocess.run(["unshare", "-m", "sh", "-c",
+                            f"mount -t tmpfs -o {options} tmpfs '{mountpoint}'"],
+                           capture_output=True, timeout=10)
+    if probe.returncode != 0:
+        return None
+    return ["unshare", "-m", "sh", "-c",
+            f"mount -t tmpfs -o {options} tmpfs '{mountpoint}' && exec \"$@\"", "sh", *argv]
+
 
 
 def vcan_available(channel: str = "vcan0") -> bool:

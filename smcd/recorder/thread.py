@@ -177,7 +177,9 @@ class RecorderThread:
                 time.sleep(0)
             try:
                 write(record)
-            except Exception as err:  # survive one bad record or a full disk, but count it
+            except OSError as err:  # a full disk: counted, said once, no traceback
+                self._failed(err, f"recorder: cannot write record kind {record[0]!r}")
+            except Exception as err:  # survive one bad record, but count it
                 self.write_errors += 1
                 if self.error is None:
                     self.error = err
@@ -226,6 +228,8 @@ class RecorderThread:
             self._check_drops()
             try:
                 self.writer.maybe_flush()
+            except OSError as err:
+                self._failed(err, "recorder: flush failed")
             except Exception as err:
                 self.write_errors += 1
                 if self.error is None:
@@ -277,11 +281,12 @@ class RecorderThread:
             self._failed(err, "recorder: cannot finish the recording")
 
     def _failed(self, err: BaseException, what: str) -> None:
+        """Count a write failure; the first one is logged (with its traceback at DEBUG)."""
         self.write_errors += 1
         if self.error is None:
             self.error = err
-        logger.error("%s: %s (the recording is incomplete)", what, err,
-                     exc_info=logger.isEnabledFor(logging.DEBUG))
+            logger.error("%s: %s (the recording is incomplete; counting further errors)",
+                         what, err, exc_info=logger.isEnabledFor(logging.DEBUG))
 
     @property
     def closed(self) -> bool:

@@ -16,10 +16,11 @@ import time
 from pathlib import Path
 
 import pytest
-from test_daemon_helpers import Harness, config, tmpfs_argv
+from test_daemon_helpers import Harness, config
 
 from smcd.daemon import ControlServer, default_socket_path, request
 from smcd.errors import OutputError
+from smcd.hil import tmpfs_argv
 
 ROOT = Path(__file__).resolve().parents[2]
 

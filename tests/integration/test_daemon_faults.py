@@ -13,6 +13,8 @@ import pytest
 from test_daemon_helpers import Harness, config
 
 from smcd.bus import CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_RX_PASSIVE
+from smcd.config import factory, load_config
+from smcd.control.fast import FastLaw2
 from smcd.protocol import DriveState, Frame
 
 RUN_CYCLES = 200  # cycles of normal running before the fault is injected
@@ -148,6 +150,55 @@ def test_law_not_finite():
         running(h)
         h.daemon.ctrl.law = NanLaw(h.daemon.ctrl.law, 0)
         assert_fail_safe(h, "NOT_FINITE")
+
+
+HUGE_GAINS = {"controller": {"law": {"joints": [{"name": "joint1", "c1": 1e300},
+                                              {"name": "joint2", "c1": 1e300}]}}}
+
+
+def test_gains_that_overflow_the_law_latch_not_finite():
+    """x ** a raises OverflowError in the fast law (no inf): a fault, not a crash."""
+    with Harness(config()) as h:
+        running(h)
+        huge = load_config(overrides=HUGE_GAINS)
+        h.daemon.ctrl.law = FastLaw2(factory.nominal_model(huge), huge.controller.law)
+        assert_fail_safe(h, "NOT_FINITE")
+        assert "OverflowError" in h.daemon.faults[-1]["detail"]
+        assert h.daemon.handle({"cmd": "reset"})["ok"]  # the same gains: faults again
+        h.wait(lambda: len(h.daemon.faults) == 2, 10, "the second fault")
+        assert h.daemon.faults[-1]["cause"] == "NOT_FINITE" and h.thread.is_alive()
+
+
+def test_overflowing_gains_from_the_start_stop_with_exit_4():
+    cfg = config()
+    cfg = load_config(overrides={"bus": {"interface": "virtual", "channel": cfg.bus.channel},
+                                 "daemon": {"timing": "lockstep", "lockstep_wait_s": 0.05,
+                                            "fault_zero_cycles": 3}, **HUGE_GAINS})
+    h = Harness(cfg).start()
+    h.wait_state("FAULT")
+    h.stop()
+    assert h.error is None and h.code == 4
+    assert h.daemon.faults[0]["cause"] == "NOT_FINITE"
+    assert all(tau == 0.0 for _, _, tau, _ in h.drive.torque_log())
+
+
+class RaisingLaw:
+    def __init__(self, law):
+        self.law = law
+
+    def compute_with(self, *a):
+        raise RuntimeError("a bug in the law")
+
+
+def test_any_exception_in_a_cycle_latches_cycle_error():
+    with Harness(config()) as h:
+        running(h)
+        h.daemon.ctrl.law = RaisingLaw(h.daemon.ctrl.law)
+        assert_fail_safe(h, "CYCLE_ERROR")
+        assert h.daemon.faults[-1]["detail"] == "RuntimeError('a bug in the law')"
+        assert h.daemon.status()["fault"]["code"] == 17
+        h.daemon.ctrl.law = h.daemon.ctrl.law.law
+        reset_rearms(h)
 
 
 def test_saturation_counted_then_fault():

@@ -2,7 +2,10 @@
 schema, every message validates against it, and the raw-frame channel holds exactly the
 frames that were on the bus (counted by an independent listener)."""
 
+import errno
+import io
 import json
+import os
 import threading
 
 import can
@@ -10,7 +13,7 @@ import jsonschema
 from mcap.reader import make_reader
 from test_daemon_helpers import Harness, config
 
-from smcd.recorder import RecorderThread
+from smcd.recorder import RecorderThread, RecordingWriter
 from smcd.recorder.schemas import (
     CONTROLLER_SCHEMA_NAME,
     FRAME_SCHEMA_NAME,
@@ -78,3 +81,50 @@ def test_daemon_recording_channels_schemas_and_frame_count(tmp_path):
     assert counts["/smcd/controller"] >= cycles - 2 and counts["/smcd/joint_states"] >= cycles - 2
     assert counts["/smcd/log"] >= 2  # the state transitions
     assert {"smcd.loop", "smcd.recorder"} <= meta
+
+
+class FullDisk(io.RawIOBase):
+    """A real file on a disk with `room` bytes left: past them every write fails with
+    ENOSPC, as a full file system does."""
+
+    def __init__(self, path, room: int) -> None:
+        self.f = open(path, "wb")  # noqa: SIM115 (closed in close())
+        self.room = room
+        self.failures = 0
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, b) -> int:
+        if len(b) > self.room:
+            self.failures += 1
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        self.room -= len(b)
+        return self.f.write(b)
+
+    def tell(self) -> int:
+        return self.f.tell()
+
+    def flush(self) -> None:
+        self.f.flush()
+
+    def close(self) -> None:
+        self.f.close()
+        super().close()
+
+
+def test_disk_full_while_recording_is_counted_and_the_stop_is_clean(tmp_path):
+    disk = FullDisk(tmp_path / "run.mcap", room=64 * 1024)
+    rec = RecorderThread(RecordingWriter(disk, joint_names=("joint1", "joint2"),
+                                         chunk_size=4096)).start()
+    h = Harness(config(), recorder=rec)
+    with h:
+        h.wait_state("RUNNING")
+        h.wait(lambda: rec.write_errors > 0, 20, "a write error")
+        n = h.daemon.stats.cycles
+        h.wait(lambda: h.daemon.stats.cycles > n + 200, 20, "control going on")
+        assert h.daemon.state.name == "RUNNING" and not h.daemon.faults
+    assert h.error is None and h.code == 0  # a clean stop, not a crash
+    st = h.daemon.status()["recorder"]
+    assert st["write_errors"] >= 1 and "No space left on device" in st["error"]
+    assert disk.failures >= 1 and rec.closed
