@@ -128,6 +128,13 @@ class Blend:
                 tuple(w * a + 2 * dw * v + ddw * g for a, v, g in zip(ddr, dr, gap)))
 
 
+MAX_MOVE_TIME_S = 120.0  # the longest move planned (and searched for)
+_PEAK_SAMPLES = 400  # points per move where the peak rates are checked
+_SCAN = 0.02 * 1.05 ** np.arange(math.ceil(math.log(MAX_MOVE_TIME_S / 0.02) / math.log(1.05)))
+_SCAN_BLOCK = 16
+_REFINE = 16
+
+
 @dataclass(frozen=True)
 class Quintic:
     """A per-joint quintic from (p0, v0, a0) at t0 to (p1, 0, 0) at t0 + T; holds p1 after."""
@@ -140,14 +147,18 @@ class Quintic:
     @classmethod
     def make(cls, t0: float, T: float, p0: Sequence[float], v0: Sequence[float],
              a0: Sequence[float], p1: Sequence[float]) -> Quintic:
-        coef = []
-        for x0, dx0, ddx0, x1 in zip(p0, v0, a0, p1):
-            h = x1 - x0
-            c3 = (20 * h - (12 * dx0) * T - (3 * ddx0) * T * T) / (2 * T**3)
-            c4 = (-30 * h + (16 * dx0) * T + (3 * ddx0) * T * T) / (2 * T**4)
-            c5 = (12 * h - 6 * dx0 * T - ddx0 * T * T) / (2 * T**5)
-            coef.append((x0, dx0, ddx0 / 2, c3, c4, c5))
-        return cls(t0, T, tuple(coef), tuple(p1))
+        coef = tuple(cls.coefficients(T, *b) for b in zip(p0, v0, a0, p1))
+        return cls(t0, T, coef, tuple(p1))
+
+    @staticmethod
+    def coefficients(T, x0: float, dx0: float, ddx0: float, x1: float) -> tuple:
+        """c0..c5 of one joint from (x0, dx0, ddx0) to (x1, 0, 0) over T (a float, or an
+        ndarray of durations: then every coefficient from c3 on is an array)."""
+        h = x1 - x0
+        c3 = (20 * h - (12 * dx0) * T - (3 * ddx0) * T * T) / (2 * T**3)
+        c4 = (-30 * h + (16 * dx0) * T + (3 * ddx0) * T * T) / (2 * T**4)
+        c5 = (12 * h - 6 * dx0 * T - ddx0 * T * T) / (2 * T**5)
+        return (x0, dx0, ddx0 / 2, c3, c4, c5)
 
     @staticmethod
     def _eval(c: tuple[float, ...], u):
@@ -165,7 +176,8 @@ class Quintic:
         q, dq, ddq = zip(*(self._eval(c, u) for c in self.coef))
         return q, dq, ddq
 
-    def peaks(self, n: int = 400) -> tuple[list[float], list[float], list[float], list[float]]:
+    def peaks(self, n: int = _PEAK_SAMPLES
+              ) -> tuple[list[float], list[float], list[float], list[float]]:
         """Per joint min/max position and peak |velocity|, |acceleration| (sampled at n + 1
         points, all at once: planning runs beside the loop and must not hold the GIL long)."""
         u = np.linspace(0.0, self.T, n + 1)
@@ -177,9 +189,6 @@ class Quintic:
             vmax.append(float(np.abs(dq).max()))
             amax.append(float(np.abs(ddq).max()))
         return lo, hi, vmax, amax
-
-
-MAX_MOVE_TIME_S = 120.0  # the longest move planned (and searched for)
 
 
 class MoveRefused(ValueError):
@@ -205,37 +214,43 @@ def plan_move(now: Sample, t0: float, goal: Sequence[float], duration: float | N
     vlim = [max(vmax, abs(v)) * (1 + 1e-9) for v in v0]
     alim = [max(amax, abs(a)) * (1 + 1e-9) for a in a0]
 
-    def within(T: float) -> tuple[Quintic, bool]:
-        m = Quintic.make(t0, T, p0, v0, a0, goal)
-        _, _, vp, ap = m.peaks()
-        return m, all(v <= lv for v, lv in zip(vp, vlim)) and all(
-            a <= la for a, la in zip(ap, alim))
+    def within(Ts) -> np.ndarray:
+        """For each duration in Ts: do the peak rates (sampled as `Quintic.peaks` does) stay
+        within the limits? All durations at once, in numpy."""
+        T = np.asarray(Ts, dtype=float)[:, None]
+        u = T * np.linspace(0.0, 1.0, _PEAK_SAMPLES + 1)
+        ok = np.ones(len(T), dtype=bool)
+        for j in range(len(goal)):
+            c = Quintic.coefficients(T, p0[j], v0[j], a0[j], goal[j])
+            _, dq, ddq = Quintic._eval(c, u)
+            ok &= (np.abs(dq).max(axis=1) <= vlim[j]) & (np.abs(ddq).max(axis=1) <= alim[j])
+        return ok
 
     if duration is None:
-        # from a moving reference the peak rates are not monotonic in T: scan, then refine
-        T, move, found = 0.02, None, False
-        while T < MAX_MOVE_TIME_S:
-            move, found = within(T)
-            if found:
+        # from a moving reference the peak rates are not monotonic in T: scan a geometric
+        # grid (in blocks, stopping at the first that fits), then refine between the last
+        # misfit and the first fit
+        first = None
+        for start in range(0, len(_SCAN), _SCAN_BLOCK):
+            ok = within(_SCAN[start:start + _SCAN_BLOCK])
+            if ok.any():
+                first = start + int(ok.argmax())
                 break
-            T *= 1.05
-        if not found:
+        if first is None:
             raise MoveRefused("no smooth move reaches the goal within the velocity and "
                               "acceleration limits from the reference's current state")
-        lo_T, hi_T = T / 1.05, T
-        for _ in range(12):
-            mid = 0.5 * (lo_T + hi_T)
-            m2, ok2 = within(mid)
-            if ok2:
-                hi_T, move = mid, m2
-            else:
-                lo_T = mid
+        lo_T, hi_T = _SCAN[first] / 1.05, float(_SCAN[first])
+        for _ in range(3):  # 16 x 16 x 16: the interval to 1 / 4096, as 12 bisections
+            fine = np.linspace(lo_T, hi_T, _REFINE + 1)[1:]  # its last is hi_T: it fits
+            k = int(within(fine).argmax())
+            lo_T, hi_T = (float(fine[k - 1]) if k else lo_T), float(fine[k])
+        move = Quintic.make(t0, hi_T, p0, v0, a0, goal)
     else:
         if not (math.isfinite(duration) and 0 < duration <= MAX_MOVE_TIME_S):
             raise MoveRefused(f"move time {duration!r} must be > 0 and at most "
                               f"{MAX_MOVE_TIME_S:g} s")
-        move, ok = within(duration)
-        if not ok:
+        move = Quintic.make(t0, duration, p0, v0, a0, goal)
+        if not within([duration])[0]:
             _, _, vp, ap = move.peaks()
             raise MoveRefused(f"a move in {duration:g} s needs {max(vp):.3g} rad/s and "
                               f"{max(ap):.3g} rad/s^2; limits are {vmax:g} and {amax:g}")

@@ -1,0 +1,102 @@
+"""The loop's wake-up lateness with and without `smcd ctl move` during a realtime run.
+
+    python benchmarks/bench_move.py [--runs 3] [--seconds 20] [--every 2]
+
+Each run is the daemon at 1 kHz against the emulator in realtime mode (two processes over
+socketcand on loopback, SCHED_FIFO 50/45, mlockall), `--seconds` long. Runs alternate: one
+without moves, one with `smcd ctl move` (a separate process, as an operator would run it)
+every `--every` seconds between two goals. Printed (JSON): per run the lateness p50/p99/
+p99.9/max, overruns, faults and the moves' answers; then the median p99 of each kind.
+Measured, not asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from smcd.hil import Hil, smcd_command  # noqa: E402
+
+PRIORITY = 50
+GOALS = ("0.5,0.2", "1.2,-0.3")
+OVERRIDES = {"daemon": {"sched_priority": PRIORITY, "mlockall": True,
+                        "move_max_velocity": 3.0, "move_max_acceleration": 10.0},
+             "emulator": {"sched_priority": PRIORITY - 5}}
+
+
+def one_run(seconds: float, every: float | None, command: str = "move") -> dict:
+    with tempfile.TemporaryDirectory() as tmp, Hil(tmp, overrides=OVERRIDES,
+                                                   verbose=False) as hil:
+        sock = Path(tmp) / "ctl.sock"
+        hil.start_emulator(mode="realtime")
+        hil.start_daemon(timing="realtime", duration=seconds, control_socket=sock)
+        hil.wait_ready()
+        answers: list[dict] = []
+        stop = threading.Event()
+
+        def mover() -> None:
+            i = 0
+            while not stop.wait(every):
+                args = ["move", "--to", GOALS[i % 2]] if command == "move" else [command]
+                r = subprocess.run([*smcd_command(), "ctl", "--socket", str(sock), "--json",
+                                    *args],
+                                   capture_output=True, text=True, timeout=30)
+                try:
+                    answers.append(json.loads(r.stdout))
+                except ValueError:
+                    answers.append({"ok": False, "error": r.stderr.strip()[-200:]})
+                i += 1
+
+        t = threading.Thread(target=mover, daemon=True) if every else None
+        if t is not None:
+            t.start()
+        code = hil.wait("daemon", seconds * 3 + 60, ok=None)
+        stop.set()
+        if t is not None:
+            t.join(40)
+        stats = json.loads(Path(tmp, "daemon.stdout").read_text() or "{}")
+    st = stats.get("stats", {})
+    lat = st.get("lateness", {})
+    return {"moves": every is not None, "exit": code, "cycles": st.get("cycles"),
+            "overruns": st.get("overruns"),
+            "lateness_us": {k: lat.get(k) for k in ("p50_us", "p99_us", "p999_us", "max_us")},
+            "faults": [f["cause"] for f in stats.get("faults", [])],
+            "moves_ok": sum(1 for a in answers if a.get("ok")),
+            "moves_refused": [a.get("error") for a in answers if not a.get("ok")]}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=3, help="runs of each kind")
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--every", type=float, default=2.0, help="seconds between moves")
+    ap.add_argument("--command", default="move", choices=("move", "status"),
+                    help="what the client sends (status: the cost of the client alone)")
+    args = ap.parse_args()
+    runs = []
+    for i in range(args.runs):
+        for every in (None, args.every):
+            r = one_run(args.seconds, every, args.command)
+            print(f"[bench_move] run {i + 1} moves={r['moves']}: p99 "
+                  f"{r['lateness_us']['p99_us']} us, faults {r['faults']}, "
+                  f"moves ok {r['moves_ok']}", file=sys.stderr, flush=True)
+            runs.append(r)
+    med = {kind: statistics.median(r["lateness_us"]["p99_us"] for r in runs
+                                   if r["moves"] == (kind == "with_moves"))
+           for kind in ("without_moves", "with_moves")}
+    print(json.dumps({"seconds": args.seconds, "every_s": args.every, "runs": runs,
+                      "median_lateness_p99_us": med}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
