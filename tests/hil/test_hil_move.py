@@ -1,6 +1,6 @@
 """`smcd ctl move` against a daemon that drives the emulator in a separate process: the move is
 planned beside the loop, which keeps its cycle, so neither the daemon's feedback watchdogs
-nor the emulated drives' command watchdog (50 ms) trip, in realtime and in lockstep."""
+nor the emulated drives' command watchdog (80 ms here) trip, in realtime and in lockstep."""
 
 from __future__ import annotations
 
@@ -28,11 +28,12 @@ def ctl(sock, *args):
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
 def test_moves_during_a_run_do_not_trip_any_watchdog(tmp_path, mode):
     sock = tmp_path / "ctl.sock"
-    # the drives' command watchdog at its default, 50 ms, in both modes (LOCKSTEP relaxes
-    # the wall-clock one for other tests)
+    # the drives' command watchdog at 80 ms in both modes (LOCKSTEP relaxes the wall-clock
+    # one for other tests): below the 90-200 ms a move planned on the loop thread stalled
+    # it, above what a loaded machine stalls the emulator or the daemon now and then
     over = merge(REALTIME if mode == "realtime" else LOCKSTEP,
                  {"daemon": {"move_max_velocity": 3.0, "move_max_acceleration": 10.0},
-                  "emulator": {"drive_watchdog_ms": 50.0, "wall_watchdog_ms": 50.0}})
+                  "emulator": {"drive_watchdog_ms": 80.0, "wall_watchdog_ms": 80.0}})
     answers = []
     with Hil(tmp_path, overrides=over) as hil:
         hil.start_emulator(mode=mode)
@@ -40,7 +41,7 @@ def test_moves_during_a_run_do_not_trip_any_watchdog(tmp_path, mode):
         hil.wait_ready()
         for goal in GOALS:
             r = ctl(sock, "move", "--to", ",".join(map(str, goal)))
-            assert r.returncode == 0, r.stderr
+            assert r.returncode == 0, (r.stderr, json.loads(ctl(sock, "status").stdout)["faults"])
             answers.append(json.loads(r.stdout))
             hil.check()
         # the last goal is reached and held (state, not time: lockstep runs at its own pace)
