@@ -24,7 +24,10 @@ class Notifier:
         if self.address:
             addr = self.address
             self._target = "\0" + addr[1:] if addr.startswith("@") else addr
-            self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+            # non-blocking: the loop thread sends these, and a reader that stops reading
+            # (a full queue) must cost a dropped message, never a stalled loop
+            self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC
+                                       | socket.SOCK_NONBLOCK)
 
     @property
     def enabled(self) -> bool:

@@ -13,6 +13,7 @@ import pytest
 from hil_helpers import LOCKSTEP, REALTIME, emulator_summary
 
 from smcd.config.loader import merge
+from smcd.daemon import request
 from smcd.hil import Hil
 
 pytestmark = pytest.mark.hil
@@ -41,18 +42,18 @@ def test_moves_during_a_run_do_not_trip_any_watchdog(tmp_path, mode):
         hil.wait_ready()
         for goal in GOALS:
             r = ctl(sock, "move", "--to", ",".join(map(str, goal)))
-            assert r.returncode == 0, (r.stderr, json.loads(ctl(sock, "status").stdout)["faults"])
+            assert r.returncode == 0, (r.stderr, request(str(sock), {"cmd": "status"})["faults"])
             answers.append(json.loads(r.stdout))
             hil.check()
         # the last goal is reached and held (state, not time: lockstep runs at its own pace)
         deadline = time.monotonic() + 30
         while True:
-            status = json.loads(ctl(sock, "status").stdout)
+            status = request(str(sock), {"cmd": "status"})
             q = [j["q"] for j in status["joints"]]
             if q == pytest.approx(list(GOALS[-1]), abs=0.02) or time.monotonic() > deadline:
                 break
             hil.check()
-            time.sleep(0.1)
+            time.sleep(0.25)
         codes = hil.close()
     emu = emulator_summary((tmp_path / "emulator.stdout").read_text())
     assert codes["daemon"] == 0, (tmp_path / "daemon.stderr").read_text()[-2000:]

@@ -89,6 +89,29 @@ def test_sd_notify_ready_watchdog_stall_stopping(notify_sock):
     notify_sock.wait_for("STOPPING=1")
 
 
+def test_a_notify_socket_nobody_reads_never_blocks_the_sender(tmp_path):
+    """The loop sends sd_notify itself: a full datagram queue costs messages, not the loop."""
+    reader = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    reader.bind(str(tmp_path / "notify"))  # and never read
+    notifier = Notifier(str(tmp_path / "notify"))
+    done = threading.Event()
+
+    def flood():
+        for i in range(5000):
+            notifier.status(f"RUNNING cycle {i}")
+        done.set()
+
+    t = threading.Thread(target=flood, daemon=True)
+    t.start()
+    try:
+        assert done.wait(20), "sd_notify blocked on a full queue"
+        assert notifier.errors > 0 and notifier.sent + notifier.errors == 5000
+    finally:
+        reader.close()  # unblocks an old, blocking sender
+        t.join(5)
+        notifier.close()
+
+
 def test_control_socket_permissions_and_commands(tmp_path):
     path = str(tmp_path / "run" / "control.sock")
     cfg = config(move_max_velocity=3.0, move_max_acceleration=10.0)
