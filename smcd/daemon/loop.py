@@ -847,7 +847,6 @@ class Daemon:
             goal, T = self._move_args(req)
         except RequestError as err:
             return {"ok": False, "error": str(err)}
-        end = time.monotonic() + timeout
         if not self._move_lock.acquire(timeout=timeout):
             return {"ok": False, "error": "another move is being planned"}
         try:
@@ -869,16 +868,18 @@ class Daemon:
                     return {"ok": False, "error": f"move refused: {err}"}
                 took = time.monotonic() - started
                 if self._k < k0 - 1:
-                    return self._hand_over(_PendingMove(move, k0, arm_k), end)
-                # the loop got there first: plan further ahead
-                self._move_lead_s = max(2 * self._move_lead_s, 3 * took)
+                    pend = _PendingMove(move, k0, arm_k, self._move_lead_s)
+                    return self._hand_over(pend, timeout)
+                # the loop got there first: plan further ahead (up to a second)
+                self._move_lead_s = min(1.0, max(2 * self._move_lead_s, 3 * took))
                 log.info("move planned too late (%.1f ms); lead now %.0f ms", took * 1e3,
                          self._move_lead_s * 1e3)
             return {"ok": False, "error": "the move could not be planned ahead of the loop"}
         finally:
             self._move_lock.release()
 
-    def _hand_over(self, pend: _PendingMove, end: float) -> dict[str, Any]:
+    def _hand_over(self, pend: _PendingMove, timeout: float) -> dict[str, Any]:
+        end = time.monotonic() + timeout + pend.lead_s
         self._pending_move = pend
         while not pend.done.wait(0.02):
             if (time.monotonic() > end or self.state != State.RUNNING
@@ -892,6 +893,8 @@ class Daemon:
 
     def _swap_move(self, pend: _PendingMove) -> None:
         """Loop thread, at the cycle boundary the move was planned for."""
+        if self.state != State.RUNNING or self._arm_k != pend.arm_k:
+            return  # planned for another arming: the requester withdraws it
         if not pend.claim.acquire(blocking=False):
             return  # the requester gave up on it
         self._pending_move = None
@@ -936,17 +939,17 @@ class Daemon:
                               "smcd.daemon")
 
 
-MOVE_LEAD_S = 0.05  # a move starts this far ahead of its request (planning takes ~10 ms)
+MOVE_LEAD_S = 0.05  # a move starts this far ahead of its request (planning takes a few ms)
 
 
 class _PendingMove:
     """A planned move for cycle `k0`; whoever takes `claim` first owns it (the loop swaps it
     in, or the requester withdraws it)."""
 
-    __slots__ = ("move", "k0", "arm_k", "claim", "done")
+    __slots__ = ("move", "k0", "arm_k", "lead_s", "claim", "done")
 
-    def __init__(self, move: Any, k0: int, arm_k: int) -> None:
-        self.move, self.k0, self.arm_k = move, k0, arm_k
+    def __init__(self, move: Any, k0: int, arm_k: int, lead_s: float) -> None:
+        self.move, self.k0, self.arm_k, self.lead_s = move, k0, arm_k, lead_s
         self.claim = threading.Lock()
         self.done = threading.Event()
 
