@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -24,11 +25,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from smcd.daemon import request  # noqa: E402
 from smcd.hil import Hil, smcd_command  # noqa: E402
 
 PRIORITY = 50
 GOALS = ("0.5,0.2", "1.2,-0.3")
+# the HIL suite's realtime relaxations (50 bad cycles, 100 ms): a shared machine's stalls
+# would otherwise latch a fault, after which no lateness is recorded
 OVERRIDES = {"daemon": {"sched_priority": PRIORITY, "mlockall": True,
+                        "max_bad_cycles": 50, "feedback_timeout_ms": 100.0,
                         "move_max_velocity": 3.0, "move_max_acceleration": 10.0},
              "emulator": {"sched_priority": PRIORITY - 5}}
 
@@ -46,8 +51,17 @@ def one_run(seconds: float, every: float | None, command: str = "move") -> dict:
         def mover() -> None:
             i = 0
             while not stop.wait(every):
-                args = ["move", "--to", GOALS[i % 2]] if command == "move" else [command]
-                r = subprocess.run([*smcd_command(), "ctl", "--socket", str(sock), "--json",
+                if command == "request":  # in this process: the daemon's own cost only
+                    try:
+                        answers.append(request(str(sock), {"cmd": "move", "to": [
+                            float(x) for x in GOALS[i % 2].split(",")]}, timeout=10))
+                    except OSError as err:
+                        answers.append({"ok": False, "error": str(err)})
+                    i += 1
+                    continue
+                args = ["move", "--to", GOALS[i % 2]] if command == "move" else ["status"]
+                path = str(sock) if command != "noop" else str(sock) + ".nobody"
+                r = subprocess.run([*smcd_command(), "ctl", "--socket", path, "--json",
                                     *args],
                                    capture_output=True, text=True, timeout=30)
                 try:
@@ -67,6 +81,7 @@ def one_run(seconds: float, every: float | None, command: str = "move") -> dict:
     st = stats.get("stats", {})
     lat = st.get("lateness", {})
     return {"moves": every is not None, "exit": code, "cycles": st.get("cycles"),
+            "loadavg_1min": round(os.getloadavg()[0], 2),
             "overruns": st.get("overruns"),
             "lateness_us": {k: lat.get(k) for k in ("p50_us", "p99_us", "p999_us", "max_us")},
             "faults": [f["cause"] for f in stats.get("faults", [])],
@@ -79,8 +94,10 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=3, help="runs of each kind")
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--every", type=float, default=2.0, help="seconds between moves")
-    ap.add_argument("--command", default="move", choices=("move", "status"),
-                    help="what the client sends (status: the cost of the client alone)")
+    ap.add_argument("--command", default="move", choices=("move", "status", "noop", "request"),
+                    help="what the client does (noop: `smcd ctl status` to a socket where "
+                    "no daemon listens, the cost of starting the client alone; request: the "
+                    "move sent from this process, no client process)")
     args = ap.parse_args()
     runs = []
     for i in range(args.runs):
@@ -88,10 +105,13 @@ def main() -> int:
             r = one_run(args.seconds, every, args.command)
             print(f"[bench_move] run {i + 1} moves={r['moves']}: p99 "
                   f"{r['lateness_us']['p99_us']} us, faults {r['faults']}, "
-                  f"moves ok {r['moves_ok']}", file=sys.stderr, flush=True)
+                  f"moves ok {r['moves_ok']}, load {r['loadavg_1min']}", file=sys.stderr,
+                  flush=True)
             runs.append(r)
-    med = {kind: statistics.median(r["lateness_us"]["p99_us"] for r in runs
-                                   if r["moves"] == (kind == "with_moves"))
+    # runs that latched a fault stopped recording lateness there: not comparable
+    med = {kind: statistics.median([r["lateness_us"]["p99_us"] for r in runs
+                                    if r["moves"] == (kind == "with_moves") and not r["faults"]]
+                                   or [float("nan")])
            for kind in ("without_moves", "with_moves")}
     print(json.dumps({"seconds": args.seconds, "every_s": args.every, "runs": runs,
                       "median_lateness_p99_us": med}, indent=2))

@@ -135,6 +135,8 @@ class Daemon:
         self._move_lock = threading.Lock()  # one move planned at a time
         self._pending_move: _PendingMove | None = None  # planned, for the loop to swap in
         self._move_lead_s = MOVE_LEAD_S
+        self._planning = False  # a move is being planned: the loop opens the gate per cycle
+        self._plan_gate = threading.Event()
         self._steps: list[Any] = []
         self._step_started = 0
         self._step_seen: list[int] = []
@@ -328,6 +330,8 @@ class Daemon:
                 self._zero_left -= 1
                 self._trigger()
                 self._send_zero()
+        if self._planning:
+            self._plan_gate.set()  # a cycle is done: the planner may take its next step
 
     def _housekeeping(self, now: int) -> None:
         if self._hb_period and now >= self._hb_next:
@@ -859,13 +863,17 @@ class Daemon:
                 t0 = (k0 - arm_k) * self.period
                 d = self.dcfg
                 started = time.monotonic()
+                self._planning = True
                 try:
                     move = plan_move(self.ctrl.reference.sample(t0), t0, goal, T,
                                      vmax=d.move_max_velocity, amax=d.move_max_acceleration,
-                                     qmin=d.position_min, qmax=d.position_max)
+                                     qmin=d.position_min, qmax=d.position_max,
+                                     pause=self._after_cycle)
                 except MoveRefused as err:
                     log.warning("move to %s refused: %s", goal, err)
                     return {"ok": False, "error": f"move refused: {err}"}
+                finally:
+                    self._planning = False
                 took = time.monotonic() - started
                 if self._k < k0 - 1:
                     pend = _PendingMove(move, k0, arm_k, self._move_lead_s)
@@ -877,6 +885,14 @@ class Daemon:
             return {"ok": False, "error": "the move could not be planned ahead of the loop"}
         finally:
             self._move_lock.release()
+
+    def _after_cycle(self) -> None:
+        """Planner thread, between its steps: wait for the loop to finish a cycle, so a step
+        (a fraction of a ms) runs while the loop sleeps, not when it wakes (bounded wait: a
+        loop that does not cycle does not hold planning up)."""
+        gate = self._plan_gate
+        gate.clear()
+        gate.wait(2 * self.period)
 
     def _hand_over(self, pend: _PendingMove, timeout: float) -> dict[str, Any]:
         end = time.monotonic() + timeout + pend.lead_s

@@ -7,7 +7,7 @@ from __future__ import annotations
 import bisect
 import csv
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -196,13 +196,17 @@ class MoveRefused(ValueError):
 
 
 def plan_move(now: Sample, t0: float, goal: Sequence[float], duration: float | None, *,
-              vmax: float, amax: float, qmin: Sequence[float], qmax: Sequence[float]
-              ) -> Quintic:
+              vmax: float, amax: float, qmin: Sequence[float], qmax: Sequence[float],
+              pause: Callable[[], None] | None = None) -> Quintic:
     """The move from the reference state `now` (at t0) to `goal` at rest.
 
     With `duration` None: the shortest within vmax/amax (searched). With a duration: refused
     if it would exceed them. Refused if any point of the path leaves [qmin, qmax].
+    `pause()`, if given, is called before each step of the search (each a fraction of a
+    millisecond): the daemon waits there for the end of a control cycle, so planning holds
+    the GIL only while the loop sleeps.
     """
+    step = pause or _no_pause
     p0, v0, a0 = now
     for j, g in enumerate(goal):
         if not (math.isfinite(g) and qmin[j] <= g <= qmax[j]):
@@ -217,6 +221,7 @@ def plan_move(now: Sample, t0: float, goal: Sequence[float], duration: float | N
     def within(Ts) -> np.ndarray:
         """For each duration in Ts: do the peak rates (sampled as `Quintic.peaks` does) stay
         within the limits? All durations at once, in numpy."""
+        step()
         T = np.asarray(Ts, dtype=float)[:, None]
         u = T * np.linspace(0.0, 1.0, _PEAK_SAMPLES + 1)
         ok = np.ones(len(T), dtype=bool)
@@ -254,12 +259,17 @@ def plan_move(now: Sample, t0: float, goal: Sequence[float], duration: float | N
             _, _, vp, ap = move.peaks()
             raise MoveRefused(f"a move in {duration:g} s needs {max(vp):.3g} rad/s and "
                               f"{max(ap):.3g} rad/s^2; limits are {vmax:g} and {amax:g}")
+    step()
     lo, hi, _, _ = move.peaks()
     for j in range(len(goal)):
         if lo[j] < qmin[j] or hi[j] > qmax[j]:
             raise MoveRefused(f"the path of q{j + 1} leaves the joint limits "
                               f"[{qmin[j]:g}, {qmax[j]:g}]")
     return move
+
+
+def _no_pause() -> None:
+    pass
 
 
 class LiveReference:
