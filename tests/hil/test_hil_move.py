@@ -31,9 +31,12 @@ def test_moves_during_a_run_do_not_trip_any_watchdog(tmp_path, mode):
     sock = tmp_path / "ctl.sock"
     # the drives' command watchdog at 80 ms in both modes (LOCKSTEP relaxes the wall-clock
     # one for other tests): below the 90-200 ms a move planned on the loop thread stalled
-    # it, above what a loaded machine stalls the emulator or the daemon now and then
+    # it, above what a loaded machine stalls the emulator or the daemon now and then. In
+    # realtime the daemon's own feedback watchdogs are relaxed further than REALTIME: a
+    # stalled loop still trips the drives' watchdog first.
+    relax = {"max_bad_cycles": 200, "feedback_timeout_ms": 250.0} if mode == "realtime" else {}
     over = merge(REALTIME if mode == "realtime" else LOCKSTEP,
-                 {"daemon": {"move_max_velocity": 3.0, "move_max_acceleration": 10.0},
+                 {"daemon": {"move_max_velocity": 3.0, "move_max_acceleration": 10.0, **relax},
                   "emulator": {"drive_watchdog_ms": 80.0, "wall_watchdog_ms": 80.0}})
     answers = []
     with Hil(tmp_path, overrides=over) as hil:

@@ -128,7 +128,11 @@ def test_a_request_must_arrive_within_the_timeout(tmp_path):
                 time.sleep(0.1)
             resp = json.loads(f.readline())
             assert resp["ok"] is False and "no complete request within 0.5 s" in resp["error"]
-            assert f.readline() == b""  # and the connection is closed
+            try:  # and the connection is closed (a reset: it closed with our bytes unread)
+                rest = f.readline()
+            except ConnectionResetError:
+                rest = b""
+            assert rest == b""
         assert server.rejected == 1
     finally:
         server.close()
