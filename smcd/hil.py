@@ -20,6 +20,7 @@ import itertools
 import logging
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -280,11 +281,15 @@ class Hil:
     def start_daemon(self, *, timing: str | None = None, duration: float | None = None,
                      record: str | Path | None = None, stats_json: bool = True,
                      config: str | Path | None = None, extra: Sequence[str] = (),
-                     name: str = "daemon") -> Child:
-        """Start `smcd run` on the bus (no control socket); READY=1 and STATUS= arrive on a
-        notify socket this process owns (`wait_ready`, `poll_notify`)."""
+                     name: str = "daemon", control_socket: str | Path | None = None
+                     ) -> Child:
+        """Start `smcd run` on the bus (a control socket only at `control_socket`); READY=1
+        and STATUS= arrive on a notify socket this process owns (`wait_ready`,
+        `poll_notify`)."""
         cfg = config or self._need_bus()
-        args = ["run", "--config", str(cfg), *self._preset(), "--no-control-socket"]
+        sock = (["--socket", str(control_socket)] if control_socket is not None
+                else ["--no-control-socket"])
+        args = ["run", "--config", str(cfg), *self._preset(), *sock]
         if timing:
             args += ["--timing", timing]
         if duration is not None:
@@ -416,6 +421,21 @@ class Hil:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+def tmpfs_argv(mountpoint, options: str, argv: list[str]) -> list[str] | None:
+    """`argv` run in a private mount namespace with a fresh tmpfs (`options`, e.g. "ro" or
+    "size=128k") on `mountpoint`: a real read-only or full file system for one child. None
+    where this machine does not allow it (no unshare, no mount permission)."""
+    if shutil.which("unshare") is None:
+        return None
+    probe = subprocess.run(["unshare", "-m", "sh", "-c",
+                            f"mount -t tmpfs -o {options} tmpfs '{mountpoint}'"],
+                           capture_output=True, timeout=10)
+    if probe.returncode != 0:
+        return None
+    return ["unshare", "-m", "sh", "-c",
+            f"mount -t tmpfs -o {options} tmpfs '{mountpoint}' && exec \"$@\"", "sh", *argv]
+
 
 
 def vcan_available(channel: str = "vcan0") -> bool:

@@ -174,3 +174,4 @@ class Harness:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
