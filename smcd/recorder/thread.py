@@ -177,7 +177,9 @@ class RecorderThread:
                 time.sleep(0)
             try:
                 write(record)
-            except Exception as err:  # survive one bad record or a full disk, but count it
+            except OSError as err:  # a full disk: counted, said once, no traceback
+                self._failed(err, f"recorder: cannot write record kind {record[0]!r}")
+            except Exception as err:  # survive one bad record, but count it
                 self.write_errors += 1
                 if self.error is None:
                     self.error = err
@@ -226,6 +228,8 @@ class RecorderThread:
             self._check_drops()
             try:
                 self.writer.maybe_flush()
+            except OSError as err:
+                self._failed(err, "recorder: flush failed")
             except Exception as err:
                 self.write_errors += 1
                 if self.error is None:
@@ -256,19 +260,33 @@ class RecorderThread:
         else:
             self._drain()
         self._check_drops(final=True)
-        for name, data in (metadata or {}).items():
-            self.writer.add_metadata(name, data)
-        self.writer.add_metadata(
-            sc.METADATA_RECORDER,
-            {
-                "submitted": str(self.submitted),
-                "written": str(self.written),
-                "dropped": str(self.dropped),
-                "drop_bursts": str(self.drop_bursts),
-                "write_errors": str(self.write_errors),
-            },
-        )
-        self.writer.close()
+        try:
+            for name, data in (metadata or {}).items():
+                self.writer.add_metadata(name, data)
+            self.writer.add_metadata(
+                sc.METADATA_RECORDER,
+                {
+                    "submitted": str(self.submitted),
+                    "written": str(self.written),
+                    "dropped": str(self.dropped),
+                    "drop_bursts": str(self.drop_bursts),
+                    "write_errors": str(self.write_errors),
+                },
+            )
+        except Exception as err:  # a full disk must not turn a clean stop into a crash
+            self._failed(err, "recorder: cannot write the summary metadata")
+        try:
+            self.writer.close()
+        except Exception as err:
+            self._failed(err, "recorder: cannot finish the recording")
+
+    def _failed(self, err: BaseException, what: str) -> None:
+        """Count a write failure; the first one is logged (with its traceback at DEBUG)."""
+        self.write_errors += 1
+        if self.error is None:
+            self.error = err
+            logger.error("%s: %s (the recording is incomplete; counting further errors)",
+                         what, err, exc_info=logger.isEnabledFor(logging.DEBUG))
 
     @property
     def closed(self) -> bool:
