@@ -67,6 +67,7 @@ class Controller2:
         self.ref: Sample = ((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
         self.q1 = self.q2 = self.v1 = self.v2 = 0.0  # the state the law used (estimate)
         self._a1 = self._a2 = 0.0  # the model's acceleration over the period just started
+        self._t = 0.0  # the last cycle's time
         self.saturated = 0
         self._started = False
 
@@ -76,9 +77,13 @@ class Controller2:
         `kalman` estimator the drive's velocity is read on the first cycle only."""
         if self.estimator == "kalman":
             if self._started:
-                T, l1, l2 = self.period, self.l1, self.l2
+                # the time since the last cycle: a skipped cycle (incomplete feedback) is two
+                # periods of the model's prediction, not one
+                T = t - self._t if t > self._t else self.period
+                l1, l2 = self.l1, self.l2
                 q1, dq1 = kalman_step(self.q1, self.v1, self._a1, q1, T, l1, l2)
                 q2, dq2 = kalman_step(self.q2, self.v2, self._a2, q2, T, l1, l2)
+        self._t = t
         self.q1, self.q2, self.v1, self.v2 = q1, q2, dq1, dq2
         self.ref = (qd, dqd, ddqd) = self.reference.sample(t)
         comp = self.compensation

@@ -127,3 +127,32 @@ def test_boundary_layer_fast_and_numpy_laws_agree():
         out = ref.compute(q, dq, q + qd, dq + dqd, ddqd, p)
         t1, t2, s1, s2 = fast.compute(*q, *dq, *(q + qd), *(dq + dqd), *ddqd, *p)
         assert np.allclose((t1, t2), out.tau, rtol=1e-12, atol=1e-12)
+
+
+def _closed_loop_rmse(skip_every: int) -> float:
+    """The paper's loop through Controller2 (kalman) where every `skip_every`-th cycle has
+    no feedback: the controller is not called and the drives hold the last torque, as the
+    daemon does on an incomplete cycle."""
+    from smcd.config import factory, load_config
+
+    cfg = load_config(overrides={"sim": {"duration": 4.0}})
+    ctrl, plant, dist = factory.controller(cfg), factory.plant(cfg), factory.disturbance(cfg)
+    T = cfg.controller.period
+    tau, err = (0.0, 0.0), []
+    for k in range(int(4.0 / T)):
+        t = k * T
+        if k == 0 or k % skip_every:
+            tau = ctrl.step(t, plant.q1, plant.q2, plant.dq1, plant.dq2, dist(t))
+        if t >= 2.0:
+            qd = ctrl.reference.sample(t)[0]
+            err.append((qd[0] - plant.q1, qd[1] - plant.q2))
+        plant.advance(tau, T)
+    return float(np.sqrt(np.mean(np.square(err))))
+
+
+def test_a_skipped_cycle_is_predicted_over_its_real_duration():
+    """The filter predicts over the time since its last update (t - t_last), so a cycle
+    without feedback costs little tracking; predicting one period would mistake the gap
+    for velocity and disturbance."""
+    every, none = _closed_loop_rmse(20), _closed_loop_rmse(10**9)  # 5 % of the cycles
+    assert every < 1.5 * none, (every, none)  # predicting one period: 2.8x
