@@ -184,9 +184,9 @@ def simulate_batch(nominal: BatchModel, true: BatchModel, gains: BatchGains, ref
             yq, yv = q, v
         else:
             yq, yv, *last = sensor.measure(q, v, None if k == 0 else last, period)
-        if kalman and k > 0:
-            qm, vm = kalman_step(qm, vm, acc_model, yq, period, gains.filter_l1,
-                                 gains.filter_l2)
+        if kalman and k > 0:  # over the time since the last update, as Controller2
+            qm, vm = kalman_step(qm, vm, acc_model, yq, t - (k - 1) * period,
+                                 gains.filter_l1, gains.filter_l2)
         else:
             qm, vm = yq, yv
         m11, m12, m22, h1, h2, es = terms = nominal.terms(qm[:, 0], qm[:, 1], vm[:, 0],

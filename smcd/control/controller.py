@@ -75,11 +75,11 @@ class Controller2:
              p_true: Sequence[float] = (0.0, 0.0)) -> tuple[float, float]:
         """One cycle with the measured position `q` and the drive's velocity `dq`. With the
         `kalman` estimator the drive's velocity is read on the first cycle only."""
+        # the time since the last cycle: a skipped cycle (incomplete feedback) is two
+        # periods for the filter's prediction and the observer's momentum difference
+        T = t - self._t if self._started and t > self._t else self.period
         if self.estimator == "kalman":
             if self._started:
-                # the time since the last cycle: a skipped cycle (incomplete feedback) is two
-                # periods of the model's prediction, not one
-                T = t - self._t if t > self._t else self.period
                 l1, l2 = self.l1, self.l2
                 q1, dq1 = kalman_step(self.q1, self.v1, self._a1, q1, T, l1, l2)
                 q2, dq2 = kalman_step(self.q2, self.v2, self._a2, q2, T, l1, l2)
@@ -89,7 +89,7 @@ class Controller2:
         comp = self.compensation
         terms = self._terms(q1, q2, dq1, dq2)
         if comp == "observer":
-            p1, p2 = self.observer.estimate_with(terms, dq1, dq2)
+            p1, p2 = self.observer.estimate_with(terms, dq1, dq2, T)
         elif comp == "known":
             p1, p2 = p_true
         else:

@@ -120,14 +120,15 @@ class FastLaw2:
 class FastObserver2:
     """The momentum observer of `observer.MomentumObserver` in floats."""
 
-    __slots__ = ("model", "period", "g1", "g2", "r1", "r2", "_pm1", "_pm2", "_n1", "_n2",
-                 "_t1", "_t2", "_have_prev")
+    __slots__ = ("model", "period", "k1", "k2", "g1", "g2", "r1", "r2", "_pm1", "_pm2", "_n1",
+                 "_n2", "_t1", "_t2", "_have_prev")
 
     def __init__(self, model: ArmModel, gain: float | tuple[float, float], period: float
                  ) -> None:
         k1, k2 = (gain, gain) if isinstance(gain, (int, float)) else gain
         self.model = model
         self.period = period
+        self.k1, self.k2 = float(k1), float(k2)
         self.g1 = 1.0 - math.exp(-k1 * period)
         self.g2 = 1.0 - math.exp(-k2 * period)
         self.reset()
@@ -141,8 +142,10 @@ class FastObserver2:
         return self.estimate_with(self.model.terms2(q1, q2, dq1, dq2), dq1, dq2)
 
     def estimate_with(self, terms: tuple[float, float, float, float, float, float],
-                      dq1: float, dq2: float) -> tuple[float, float]:
-        """`estimate` with the model terms of this state already evaluated."""
+                      dq1: float, dq2: float, dt: float | None = None) -> tuple[float, float]:
+        """`estimate` with the model terms of this state already evaluated; `dt`: the time
+        since the last estimate when it is not one period (a skipped cycle), for which the
+        exact discretisation is g = 1 - exp(-K dt) and the momentum's difference over dt."""
         m11, m12, m22, h1, h2, es = terms
         pm1 = m11 * dq1 + m12 * dq2
         pm2 = m12 * dq1 + m22 * dq2
@@ -150,11 +153,13 @@ class FastObserver2:
         n1 = h1 - (2.0 * d * dq1 + d * dq2)
         n2 = h2 - d * dq1
         if self._have_prev:
-            T = self.period
-            self.r1 += self.g1 * ((pm1 - self._pm1) / T - self._t1 + 0.5 * (self._n1 + n1)
-                                  - self.r1)
-            self.r2 += self.g2 * ((pm2 - self._pm2) / T - self._t2 + 0.5 * (self._n2 + n2)
-                                  - self.r2)
+            T, g1, g2 = self.period, self.g1, self.g2
+            if dt is not None and abs(dt - T) > 1e-9 * T:
+                T, g1, g2 = dt, 1.0 - math.exp(-self.k1 * dt), 1.0 - math.exp(-self.k2 * dt)
+            self.r1 += g1 * ((pm1 - self._pm1) / T - self._t1 + 0.5 * (self._n1 + n1)
+                             - self.r1)
+            self.r2 += g2 * ((pm2 - self._pm2) / T - self._t2 + 0.5 * (self._n2 + n2)
+                             - self.r2)
         self._pm1, self._pm2, self._n1, self._n2 = pm1, pm2, n1, n2
         return self.r1, self.r2
 
