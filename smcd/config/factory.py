@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from ..control import disturbance as dist
 from ..control import trajectory as traj
 from ..control.controller import Controller2
@@ -72,7 +74,14 @@ def controller_profile(cfg: Config):
     from ..protocol import make_controller
 
     name, ids, maps, opts = _profile_args(cfg)
-    return make_controller(name, ids, maps, **opts)
+    return make_controller(name, ids, maps, answer_window=answer_window(cfg), **opts)
+
+
+def answer_window(cfg: Config) -> int:
+    """Cycles a drive's answer stays owed: the feedback timeout in periods (at least 2), so
+    late answers within it never count as a second sender."""
+    return max(2, math.ceil(cfg.daemon.feedback_timeout_ms * 1e-3 / cfg.controller.period
+                            - 1e-9) + 1)
 
 
 def drive_profile(cfg: Config):

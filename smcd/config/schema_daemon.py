@@ -11,7 +11,8 @@ from dataclasses import dataclass, field
 from ..control._meta import spec
 
 REJECT_NAMES = ("UNKNOWN_ID", "WRONG_DLC", "CRC_MISMATCH", "COUNTER_REPEATED",
-                "COUNTER_SKIPPED", "NOT_FINITE", "OUT_OF_RANGE", "WRONG_FORMAT", "UNHANDLED")
+                "COUNTER_SKIPPED", "NOT_FINITE", "OUT_OF_RANGE", "WRONG_FORMAT", "UNHANDLED",
+                "STALE")
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,11 @@ class DaemonCfg:
     lockstep_wait_s: float = field(default=0.5, metadata=spec(
         0.0, 60.0, hi_open=False,
         doc="lockstep: wall-clock backstop for one cycle's feedback [s]"))
+    lockstep_retry_s: float = field(default=0.01, metadata=spec(
+        0.0, 60.0, lo_open=False, hi_open=False,
+        doc="lockstep: without every answer after this long, hold the last torque (feeding "
+            "the drives' watchdogs) and ask for the cycle again (native: the same SYNC), up "
+            "to lockstep_wait_s; keep it below the drives' watchdog [s]; 0: no retries"))
     spin_us: float = field(default=100.0, metadata=spec(
         0.0, 10000.0, lo_open=False, hi_open=False,
         doc="sleep until this long before a deadline, then spin [us]; 0: sleep only"))
@@ -70,6 +76,15 @@ class DaemonCfg:
         doc="per joint: measured position above this -> FAULT [rad]"))
     velocity_max: tuple[float, ...] = field(default=(20.0, 20.0), metadata=spec(
         0.0, doc="per joint: |measured velocity| above this -> FAULT [rad/s]"))
+    feedback_jump_rad: float | None = field(default=0.01, metadata=spec(
+        0.0, doc="across cycles: a position change more than this away from the reported "
+            "velocities' trapezoid, or above velocity_max times the time between the samples, "
+            "-> FEEDBACK_IMPLAUSIBLE (per cycle between the samples) [rad]; null: off"))
+    on_second_source: str = field(default="fault", metadata=spec(
+        choices=("fault", "warn"),
+        doc="more feedback frames from one node than the cycle asked for (a second sender on "
+            "its id: replay, spoof, duplicating gateway): fault -> SECOND_SOURCE; warn: reject "
+            "the extra frames, count them and go on"))
     saturation_fault_cycles: int | None = field(default=None, metadata=spec(
         1, None, lo_open=False,
         doc="this many consecutive saturated cycles -> FAULT; null: only count them"))

@@ -42,6 +42,7 @@ log = logging.getLogger(__name__)
 REASON_NAMES = {int(r): r.name for r in RejectReason}
 _LEVEL = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERROR: 4}
 _RUNNING = (State.ARMED, State.RUNNING)
+_SECOND_SOURCE = int(RejectReason.SECOND_SOURCE)
 
 
 def check_config(cfg: Config) -> None:
@@ -95,6 +96,8 @@ class Daemon:
         self.limits = tuple(float(x) for x in cfg.controller.torque_limit)
         self.stats = LoopStats(max(int(r) for r in RejectReason))
         self._fatal_reasons = frozenset(int(RejectReason[r]) for r in d.fault_on_reject)
+        self._second_fatal = d.on_second_source == "fault"
+        self._second_seen = 0
         self._sync = self.profile.trigger == "sync"
         self._epoch = clock
         if self._epoch is None and recorder is not None:
@@ -106,6 +109,11 @@ class Daemon:
         self._fb: list[JointState | None] = [None] * n
         self._fb_t = [0] * n  # monotonic ns of the newest valid sample
         self._fb_k = [0] * n  # cycle index it arrived in
+        self._prev: list[tuple[int, float, float] | None] = [None] * n  # (k, q, dq) last used
+        self._jump = d.feedback_jump_rad
+        # the sample time is exact in lockstep with a trigger; realtime (the SYNC's lateness)
+        # and streaming (not bound to cycles) allow one period of sampling jitter
+        self._jitter = 0.0 if self.lockstep and self.profile.trigger == "sync" else 1.0
         self._fresh = [False] * n
         self._n_fresh = 0
         self._ready = threading.Event()
@@ -155,6 +163,8 @@ class Daemon:
         self._drive_timeout_ns = (None if d.drive_status_timeout_ms is None
                                   else int(d.drive_status_timeout_ms * 1e6))
         self._fb_wait_ns = int(d.feedback_deadline * self.period_ns)
+        self._lockstep_wait_ns = int(d.lockstep_wait_s * 1e9)
+        self._retry_ns = int(d.lockstep_retry_s * 1e9)
         self._pumping = d.receive == "loop"  # the loop thread reads the bus (no rx thread)
         self._rx_error: BaseException | None = None
         self._spin_ns = int(d.spin_us * 1000)
@@ -380,6 +390,27 @@ class Daemon:
             now = mono()
         return now
 
+    def _wait_lockstep(self) -> None:
+        """Lockstep: wait for every answer up to lockstep_wait_s; every lockstep_retry_s
+        without them, hold the last torque (the drives' watchdogs stay fed) and ask for the
+        same cycle again where the profile can (a lost frame costs a retry, not a fault)."""
+        mono = time.monotonic_ns
+        end = mono() + self._lockstep_wait_ns
+        retry = self._retry_ns
+        while True:
+            now = mono()
+            self._wait_feedback(min(end, now + retry) if retry else end)
+            if self._n_fresh >= self.n or mono() >= end:
+                return
+            frames = self.profile.retry_frames(self._cur_k)
+            if not frames:
+                retry = 0  # the profile cannot ask again: wait out the backstop
+                continue
+            self._send_torques(self._last_tau, now, hold=True)
+            for f in frames:
+                self.bus.send(f)
+            self.stats.lockstep_retries += 1
+
     def _wait_feedback(self, until: int) -> None:
         if self._pumping:
             self._pump(until, need_feedback=True)
@@ -428,7 +459,7 @@ class Daemon:
         if self.lockstep:
             self._k += 1
             self._trigger()
-            self._wait_feedback(time.monotonic_ns() + int(self.dcfg.lockstep_wait_s * 1e9))
+            self._wait_lockstep()
             if self._n_fresh < self.n:
                 stats.lockstep_timeouts += 1
             now = time.monotonic_ns()
@@ -467,7 +498,7 @@ class Daemon:
             return
         fb0, fb1 = cast(JointState, self._fb[0]), cast(JointState, self._fb[1])  # complete
         q1, dq1, q2, dq2 = fb0.position, fb0.velocity, fb1.position, fb1.velocity
-        cause = self._plausible(fb0, fb1)
+        cause = self._plausible(fb0, fb1) or self._consistent(k, fb0, fb1)
         if cause is not None:
             self._enter_fault(*cause)
             return
@@ -582,15 +613,45 @@ class Daemon:
         return None
 
     # -- receive (receiver thread) ---------------------------------------------------------
+    def _consistent(self, k: int, *fbs: JointState) -> tuple[Fault, str] | None:
+        """Plausibility across cycles: each joint's position change since the sample used
+        last against the velocity limit and the reported velocities (trapezoid)."""
+        tol = self._jump
+        prev = self._prev
+        for j, fb in enumerate(fbs):
+            p = prev[j]
+            prev[j] = (k, fb.position, fb.velocity)
+            if p is None or tol is None:
+                continue
+            dk = k - p[0]
+            if dk <= 0:
+                continue
+            dt = dk * self.period
+            step = fb.position - p[1]
+            vmax = self.dcfg.velocity_max[j]
+            slack = self._jitter * self.period
+            if abs(step) > vmax * (dt + slack) + tol:
+                return Fault.FEEDBACK_IMPLAUSIBLE, (
+                    f"{self.joint_names[j]}: moved {step:+.4f} rad in {dk} period(s), more "
+                    f"than velocity_max {vmax:g} rad/s allows")
+            off = step - 0.5 * (fb.velocity + p[2]) * dt
+            if abs(off) > tol * dk + slack * max(abs(fb.velocity), abs(p[2])):
+                return Fault.FEEDBACK_IMPLAUSIBLE, (
+                    f"{self.joint_names[j]}: moved {step:+.4f} rad in {dk} period(s), "
+                    f"{off:+.4f} rad off its reported velocities")
+        return None
+
     def _on_frame(self, frame: Any, ts: float) -> None:
         try:
             m = self.profile.decode(frame)
         except DecodeError as err:
             r = int(err.reason)
             self.stats.rejections[r] += 1
-            if r in self._fatal_reasons and self.state in _RUNNING and (
-                    self._async_fault is None):
-                self._async_fault = (Fault.FEEDBACK_REJECTED, str(err))
+            if self.state in _RUNNING and self._async_fault is None:
+                if r == _SECOND_SOURCE:
+                    self._second_source(err)
+                elif r in self._fatal_reasons:
+                    self._async_fault = (Fault.FEEDBACK_REJECTED, str(err))
             return
         now = time.monotonic_ns()
         if type(m) is JointState:
@@ -611,6 +672,13 @@ class Daemon:
             self._drive_t[j] = now
             self._drive_seen[j] += 1
             self.stats.status_frames += 1
+
+    def _second_source(self, err: DecodeError) -> None:
+        if self._second_fatal:
+            self._async_fault = (Fault.SECOND_SOURCE, str(err))
+        elif not self._second_seen:
+            log.warning("%s (daemon.on_second_source: warn; counted from now on)", err)
+        self._second_seen += 1
 
     def _on_bus_error(self, kind: str) -> None:
         if self.state in (State.INIT, State.FAULT, State.STOPPING) or self._async_fault:
@@ -728,6 +796,7 @@ class Daemon:
         for j in range(self.n):
             self._fb_t[j] = now
             self._fb_k[j] = self._arm_k
+            self._prev[j] = None
         self._consecutive_bad = self._consecutive_sat = 0
         self._last_sat = self.ctrl.saturated
         self._last_tau = (0.0,) * self.n

@@ -42,6 +42,8 @@ class Fault(IntEnum):
     DRIVE_STATUS_TIMEOUT = 14  # no drive status within drive_status_timeout_ms
     ARMING_TIMEOUT = 15  # drives did not reach ENABLED within arming_timeout_s
     ENCODE = 16  # a torque could not be encoded (outside the frame's range)
+    SECOND_SOURCE = 17  # more feedback frames from one node than the cycle asked for
+    FEEDBACK_IMPLAUSIBLE = 18  # position change against velocity / velocity limit
 
 
 FAULT_TEXT: dict[Fault, str] = {
@@ -62,4 +64,7 @@ FAULT_TEXT: dict[Fault, str] = {
     Fault.DRIVE_STATUS_TIMEOUT: "no drive status within the drive status timeout",
     Fault.ARMING_TIMEOUT: "drives did not report enabled within the arming timeout",
     Fault.ENCODE: "a torque command could not be encoded",
+    Fault.SECOND_SOURCE: "a second sender on a drive's feedback id (more frames than asked for)",
+    Fault.FEEDBACK_IMPLAUSIBLE: "a joint's position change disagrees with its velocity or the "
+    "velocity limit",
 }

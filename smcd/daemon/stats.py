@@ -80,6 +80,7 @@ class LoopStats:
         self.status_frames = 0
         self.torque_frames = 0
         self.lockstep_timeouts = 0
+        self.lockstep_retries = 0  # lockstep: the cycle's trigger sent again (a lost answer)
 
     def as_dict(self, reason_names: dict[int, str]) -> dict[str, Any]:
         return {
@@ -87,6 +88,7 @@ class LoopStats:
             "saturated_cycles": self.saturated_cycles,
             "feedback_frames": self.feedback_frames, "status_frames": self.status_frames,
             "torque_frames": self.torque_frames, "lockstep_timeouts": self.lockstep_timeouts,
+            "lockstep_retries": self.lockstep_retries,
             "lateness": self.lateness.summary(), "compute": self.compute.summary(),
             "rejections": {reason_names[i]: c for i, c in enumerate(self.rejections)
                            if c and i in reason_names},

@@ -132,13 +132,14 @@ class Emulator:
         self._ctr_off = [0] * n  # native counter faults: offset added to the drive's counter
         self._last_ctr = [0] * n
         self._last_fb: list[Frame | None] = [None] * n
+        self._last_sync: int | None = None
         self._rate_sent: dict[FaultSpec, int] = {}
         self._timed_done: set[FaultSpec] = set()
         self._rogue = factory.drive_profile(cfg) if self.faults.by_kind["rogue"] else None
         self._flood_ids = self._unused_ids() if self.faults.by_kind["flood"] else ()
         self.stats: dict[str, int] = {"rx": 0, "tx": 0, "syncs": 0, "advances": 0,
                                       "feedback": 0, "watchdog_trips": 0, "encode_errors": 0,
-                                      "handler_errors": 0}
+                                      "handler_errors": 0, "sync_repeats": 0}
         self.rejected: dict[str, int] = {}
         self.applied = (0.0,) * n  # torque applied during the last advance
         self._timed_specs = (*self.faults.by_kind["drive-fault"],
@@ -250,9 +251,15 @@ class Emulator:
             self._on_torque(msg, now)
         elif cls is Sync:
             self.stats["syncs"] += 1
-            if self.lockstep and self.running:
-                self._trigger()
-            if self.lockstep:
+            # the same cycle number again asks for the answers once more (a controller's
+            # retry after a lost frame): lockstep samples again without advancing
+            repeat = msg.cycle == self._last_sync
+            self._last_sync = msg.cycle
+            if repeat:
+                self.stats["sync_repeats"] += 1
+            elif self.lockstep:
+                if self.running:
+                    self._trigger()
                 self._rate_faults(now)
             self._feedback_all(now)
         elif cls is FeedbackRequest:
@@ -467,7 +474,8 @@ class Emulator:
                 self._ctr_off[j] += 1
                 F.count(skip, t, f"joint {j + 1} counter skipped")
             if self._ctr_off[j] % 16:
-                frame = rewrite_native_counter(frame, native_counter(frame) + self._ctr_off[j])
+                frame = rewrite_native_counter(frame, native_counter(frame) + self._ctr_off[j],
+                                               self.profile.cycle)
             self._last_ctr[j] = native_counter(frame)
         else:  # no counter on the wire: a repeat resends the last frame, a skip loses one
             if rep is not None and self._last_fb[j] is not None:
@@ -522,9 +530,10 @@ class Emulator:
         p = self.plant
         q = p.q1 if j == 0 else p.q2
         rogue = self._rogue or self.profile
-        if self.native:  # valid CRC, plausible values, a counter 8 away from the real one
-            f = rogue.encode_feedback(j, sensor.position(q), 0.0, StatusBits.ENABLED)
-            return rewrite_native_counter(f, self._last_ctr[j] + 8)
+        if self.native:  # valid CRC for the current cycle, plausible values, a counter 8 away
+            cycle = self.profile.cycle
+            f = rogue.encode_feedback(j, sensor.position(q), 0.0, StatusBits.ENABLED, cycle)
+            return rewrite_native_counter(f, self._last_ctr[j] + 8, cycle)
         return rogue.encode_feedback(j, q + 0.1, 0.0)  # no counter: a wrong value
 
     def _flood_frame(self, i: int) -> Frame:

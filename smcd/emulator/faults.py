@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 from ..errors import ConfigError
 from ..protocol import smcd_layout as L
-from ..protocol.e2e import data_id_seed, e2e_crc
 from ..protocol.frame import Frame
+from ..protocol.smcd_native import feedback_crc
 
 log = logging.getLogger(__name__)
 
@@ -101,12 +101,13 @@ def parse_faults(texts: Iterable[str], n_joints: int = 2, where: str = "--fault"
     return tuple(parse_fault(t, n_joints, f"{where}[{i}]") for i, t in enumerate(texts))
 
 
-def rewrite_native_counter(frame: Frame, counter: int) -> Frame:
-    """A native feedback frame with another rolling counter and a matching (valid) CRC."""
+def rewrite_native_counter(frame: Frame, counter: int, cycle: int) -> Frame:
+    """A native feedback frame answering SYNC(`cycle`) with another rolling counter and a
+    matching (valid) CRC."""
     d = bytearray(frame.data)
     i = L.CRC_INDEX["feedback"] - 1
     d[i] = (d[i] & L.NIBBLE) | ((counter % L.COUNTER_MODULUS) << L.COUNTER_SHIFT)
-    d[-1] = e2e_crc(data_id_seed(frame.arbitration_id), bytes(d[:-1]))
+    d[-1] = feedback_crc(frame.arbitration_id, cycle, bytes(d[:-1]))
     return Frame(frame.arbitration_id, bytes(d))
 
 

@@ -34,6 +34,11 @@ _CRC = (
     "CRC-8/SAE-J1850 (0x1D, init 0xFF, xorout 0xFF) over arbitration id (2 bytes LE) + bytes before"
 )
 
+_FEEDBACK_CRC = (
+    "CRC-8/SAE-J1850 (0x1D, init 0xFF, xorout 0xFF) over arbitration id (2 bytes LE), the "
+    "Cycle of the SMCD_Sync it answers (4 bytes LE, not sent) + bytes before"
+)
+
 _FEEDBACK = (
     _Sig(
         "Position", 0, 32, True, "0.000001", "-2147.483648", "2147.483647", "rad", "joint position"
@@ -41,7 +46,7 @@ _FEEDBACK = (
     _Sig("Velocity", 32, 16, True, "0.001", "-32.768", "32.767", "rad/s", "joint velocity"),
     _u("Status", 48, 4, "bit0 ENABLED, bit1 FAULT, bit2 TORQUE_LIMITED, bit3 WARNING"),
     _u("Counter", 52, 4, _CTR),
-    _u("CRC", 56, 8, _CRC),
+    _u("CRC", 56, 8, _FEEDBACK_CRC),
 )
 _TORQUE = (
     _Sig("Torque", 0, 16, True, "0.01", "-327.68", "327.67", "Nm", "joint torque command"),

@@ -9,6 +9,8 @@ native profile uses the arbitration id as data id.
 
 from __future__ import annotations
 
+import collections
+
 from .errors import RejectReason
 
 CRC8_POLY = 0x1D
@@ -95,3 +97,53 @@ class CounterChecker:
             self.lost += delta - 1
             return RejectReason.COUNTER_SKIPPED
         return None
+
+
+class AnswerBudget:
+    """Answers each node still owes to the controller's requests (SYNC, RTR).
+
+    `request(cycle)` (once per request sent to every node) owes one answer from each node;
+    `take(j)` spends node j's oldest owed answer for a frame on its answer id, whatever its
+    content, and returns False when none is owed: that frame has a second sender (a rogue, a
+    replay, a duplicating gateway). An answer owed for more than `window` cycles expires
+    (it would be useless: the feedback timeout has passed). Before the first request nothing
+    is accounted (every `take` succeeds).
+    """
+
+    __slots__ = ("window", "cycle", "_owed", "_n")
+
+    def __init__(self, n: int, window: int = 2) -> None:
+        if window < 1:
+            raise ValueError("window must be >= 1")
+        self.window = window
+        self.cycle = 0
+        self._owed: tuple[collections.deque[int], ...] | None = None
+        self._n = n
+
+    def request(self, cycle: int) -> None:
+        self.cycle = cycle
+        if self._owed is None:
+            self._owed = tuple(collections.deque() for _ in range(self._n))
+        for q in self._owed:
+            q.append(cycle)
+            self._expire(q)
+
+    def _expire(self, q: collections.deque[int]) -> None:
+        k, w = self.cycle, self.window
+        while q and (k - q[0]) & 0xFFFFFFFF > w:
+            q.popleft()
+
+    def owed(self, j: int) -> int:
+        return 0 if self._owed is None else len(self._owed[j])
+
+    def take(self, j: int) -> bool:
+        owed = self._owed
+        if owed is None:
+            return True
+        q = owed[j]
+        self._expire(q)
+        try:
+            q.popleft()
+        except IndexError:
+            return False
+        return True

@@ -22,18 +22,25 @@ class RejectReason(IntEnum):
     OUT_OF_RANGE = 7
     WRONG_FORMAT = 8
     UNHANDLED = 9
+    STALE = 10
+    SECOND_SOURCE = 11
 
 
 REJECT_TEXT: dict[RejectReason, str] = {
     RejectReason.UNKNOWN_ID: "arbitration id not used by this profile/role",
     RejectReason.WRONG_DLC: "payload length differs from the message's layout",
-    RejectReason.CRC_MISMATCH: "end-to-end CRC-8 does not match payload and data id",
+    RejectReason.CRC_MISMATCH: "end-to-end CRC-8 does not match payload and data id (feedback: "
+    "and the current cycle, so an old or replayed answer too)",
     RejectReason.COUNTER_REPEATED: "rolling counter did not advance (stale or duplicated frame)",
     RejectReason.COUNTER_SKIPPED: "rolling counter jumped (frames were lost)",
     RejectReason.NOT_FINITE: "a floating-point field is NaN or infinite",
     RejectReason.OUT_OF_RANGE: "a field holds a value outside its documented range",
     RejectReason.WRONG_FORMAT: "frame format mismatch (extended/standard id, FD or remote flag)",
     RejectReason.UNHANDLED: "known message that this role does not consume",
+    RejectReason.STALE: "a valid answer to the previous trigger's cycle, not the current one "
+    "(late, or the second answer to a retried cycle)",
+    RejectReason.SECOND_SOURCE: "more frames on a drive's feedback id than the cycle asked for "
+    "(a second sender on the bus)",
 }
 
 

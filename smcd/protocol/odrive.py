@@ -26,6 +26,7 @@ import struct
 from collections.abc import Sequence
 from typing import ClassVar, Literal
 
+from .e2e import AnswerBudget
 from .errors import DecodeError, EncodeError, RejectReason
 from .frame import Frame, FrameShape
 from .profile import (
@@ -146,6 +147,7 @@ class OdriveController(_OdriveBase):
         firmware: Firmware = "0.6",
         feedback: FeedbackMode = "stream",
         heartbeat_hz: float = 10.0,
+        answer_window: int = 2,
     ) -> None:
         super().__init__(node_ids, mappings, firmware)
         if feedback not in ("stream", "rtr"):
@@ -155,6 +157,9 @@ class OdriveController(_OdriveBase):
         self.heartbeat_hz = heartbeat_hz
         self._status = [0] * self.n_joints  # StatusBits learned from the last heartbeat
         self._rtr = tuple(Frame(i, b"", is_remote_frame=True) for i in self._est_ids)
+        # rtr: estimates each axis owes (e2e.AnswerBudget); an estimate beyond them is
+        # SECOND_SOURCE. Streaming has no such bound (docs/protocol.md).
+        self.answers = AnswerBudget(self.n_joints, answer_window)
 
     def can_filters(self) -> list[dict[str, int | bool]]:
         return [
@@ -176,6 +181,9 @@ class OdriveController(_OdriveBase):
         if cmd == CMD_GET_ENCODER_ESTIMATES:
             if len(d) != 8:
                 raise _reject(RejectReason.WRONG_DLC, frame, joint, f"{len(d)} != 8")
+            if not self.answers.take(joint):
+                raise _reject(RejectReason.SECOND_SOURCE, frame, joint,
+                              "more estimates than remote requests")
             p, v = ESTIMATES.unpack(d)
             if p - p != 0.0 or v - v != 0.0:
                 raise _reject(RejectReason.NOT_FINITE, frame, joint, f"pos {p!r} vel {v!r}")
@@ -228,7 +236,14 @@ class OdriveController(_OdriveBase):
         return [self._torque(j, tau) for j, tau in enumerate(torques)]
 
     def trigger_frames(self, cycle: int) -> tuple[Frame, ...]:
-        return self._rtr if self.feedback == "rtr" else ()
+        if self.feedback != "rtr":
+            return ()
+        self.answers.request(cycle)
+        return self._rtr
+
+    def retry_frames(self, cycle: int) -> tuple[Frame, ...]:
+        """None: a second RTR round would be taken as the next cycle by the axes' peers."""
+        return ()
 
     def heartbeat_frame(self, state: int, fault_code: int) -> None:
         """CANSimple has no master heartbeat; every frame to an axis feeds its watchdog."""
@@ -356,10 +371,14 @@ class OdriveDrive(_OdriveBase):
             return VendorCommand(joint, "estop", ())
         raise _reject(RejectReason.UNHANDLED, frame, joint, f"cmd 0x{cmd:03X}")
 
+    cycle = 0  # CANSimple frames carry no cycle
+
     def encode_feedback(
-        self, joint: int, position: float, velocity: float, status: int = 0
+        self, joint: int, position: float, velocity: float, status: int = 0,
+        cycle: int | None = None,
     ) -> Frame:
-        """Get_Encoder_Estimates in motor rev and rev/s; `status` travels in the heartbeat."""
+        """Get_Encoder_Estimates in motor rev and rev/s; `status` travels in the heartbeat
+        (`cycle` is ignored: the frame has no room for it)."""
         self._joint(joint)
         m = self.mappings[joint]
         try:

@@ -206,7 +206,14 @@ class ControllerProfile(Protocol):
     def encode_torques(self, torques: Sequence[float], enable: bool = True) -> list[Frame]: ...
 
     def trigger_frames(self, cycle: int) -> tuple[Frame, ...]:
-        """Frames that start cycle `cycle` (SYNC, RTRs); empty for streaming profiles."""
+        """Frames that start cycle `cycle` (SYNC, RTRs); empty for streaming profiles. Also
+        starts the cycle's feedback accounting: `decode` then rejects frames beyond the
+        answers asked for as SECOND_SOURCE (where the profile can tell)."""
+        ...
+
+    def retry_frames(self, cycle: int) -> tuple[Frame, ...]:
+        """Frames that ask every drive to answer `cycle` once more without starting a new
+        cycle (native: the same SYNC again); empty where the profile cannot."""
         ...
 
     def heartbeat_frame(self, state: int, fault_code: int) -> Frame | None:
@@ -247,8 +254,11 @@ class DriveProfile(Protocol):
         Sync | TorqueCommand | ControllerStatus | DriveRequest | FeedbackRequest | VendorCommand
     ): ...
 
+    cycle: int  # the newest trigger's cycle (what feedback answers); 0 where there is none
+
     def encode_feedback(
-        self, joint: int, position: float, velocity: float, status: int = 0
+        self, joint: int, position: float, velocity: float, status: int = 0,
+        cycle: int | None = None,
     ) -> Frame: ...
 
     def encode_status(self, joint: int, state: DriveState, fault_bits: int = 0) -> Frame: ...

@@ -39,8 +39,9 @@ def make_controller(
     **options: Any,
 ) -> ControllerProfile:
     """Controller role of profile `name`. `options` are the profile's keyword parameters
-    (smcd: max_counter_delta, heartbeat_hz, status_hz; odrive: firmware, feedback,
-    heartbeat_hz). `mappings` is only meaningful for profiles that convert to motor space."""
+    (smcd: max_counter_delta, heartbeat_hz, status_hz, answer_window; odrive: firmware,
+    feedback, heartbeat_hz, answer_window). `mappings` is only meaningful for profiles that
+    convert to motor space."""
     entry = _entry(name)
     if entry.uses_mappings:
         return entry.controller(node_ids, mappings, **options)

@@ -11,6 +11,18 @@
 Encoding rounds to the nearest step; a value outside its range or not finite raises
 `EncodeError` (never wraps or clips). Decoding checks id, frame format, DLC, CRC, then the
 counter, in that order, and raises `DecodeError` with the first failing reason.
+
+Feedback is bound to the cycle it answers (its CRC covers the SYNC's cycle number, see
+`smcd_layout`): the controller role starts cycle k in `trigger_frames(k)` and takes only
+answers to k. One that validates for the cycle triggered before instead is STALE (late, or
+the second answer to a retried cycle); any other fails the CRC (CRC_MISMATCH: older or
+replayed answers, corrupted frames -- with an 8-bit CRC about 1 corrupted frame in 256 passes
+for STALE). Every frame
+on a drive's feedback id, valid or not, spends one answer of an `AnswerBudget` (one per SYNC
+of the last `answer_window` cycles, so a late one still fits); a frame beyond it is
+SECOND_SOURCE: another sender on that id. The
+same cycle again (`retry_frames`) asks every drive for one more answer. Before its first
+`trigger_frames` the role takes answers to cycle 0 without accounting (codec tools).
 """
 
 from __future__ import annotations
@@ -21,7 +33,7 @@ from enum import IntEnum, IntFlag
 from typing import ClassVar
 
 from . import smcd_layout as L
-from .e2e import CRC8_TABLE, CRC8_XOROUT, CounterChecker, data_id_seed
+from .e2e import CRC8_TABLE, CRC8_XOROUT, AnswerBudget, CounterChecker, crc8_update, data_id_seed
 from .errors import DecodeError, EncodeError, RejectReason
 from .frame import Frame, FrameShape
 from .profile import (
@@ -49,6 +61,7 @@ TORQUE_RAW = (-(2**15), 2**15 - 1)
 POSITION_RANGE = (POSITION_RAW[0] * POSITION_SCALE, POSITION_RAW[1] * POSITION_SCALE)
 VELOCITY_RANGE = (VELOCITY_RAW[0] * VELOCITY_SCALE, VELOCITY_RAW[1] * VELOCITY_SCALE)
 TORQUE_RANGE = (TORQUE_RAW[0] * TORQUE_SCALE, TORQUE_RAW[1] * TORQUE_SCALE)
+_CYCLE_MASK = 0xFFFFFFFF
 _POS_INV = 1e6
 _VEL_INV = 1e3
 _TRQ_INV = 100.0
@@ -96,6 +109,16 @@ def _crc(seed: int, data: bytes, n: int) -> int:
     for i in range(n):
         s = t[s ^ data[i]]
     return s ^ CRC8_XOROUT
+
+
+def feedback_seed(id_seed: int, cycle: int) -> int:
+    """CRC register of a feedback frame after its data id and the cycle it answers."""
+    return crc8_update(id_seed, L.CYCLE.pack(cycle & _CYCLE_MASK))
+
+
+def feedback_crc(arbitration_id: int, cycle: int, head: bytes) -> int:
+    """The CRC byte of a feedback frame (`head`: its bytes 0..6) answering SYNC(`cycle`)."""
+    return _crc(feedback_seed(data_id_seed(arbitration_id), cycle), head, 7)
 
 
 def _check_raw(raw: int, lo: int, hi: int, what: str, value: float, unit: str) -> None:
@@ -185,6 +208,7 @@ class SmcdController(_Native):
         max_counter_delta: int = 1,
         heartbeat_hz: float = 10.0,
         status_hz: float = 10.0,
+        answer_window: int = 2,
     ) -> None:
         super().__init__(node_ids, max_counter_delta)
         self.heartbeat_hz = heartbeat_hz
@@ -204,6 +228,27 @@ class SmcdController(_Native):
         self._hb_seed = self._seeds[L.ID_CONTROLLER_STATUS]
         self._req_seed = self._seeds[L.ID_REQUEST]
         self._all_nodes_mask = sum(1 << n for n in self.node_ids)
+        # cycle binding and per-node answer accounting (see the module docstring)
+        self._cycle = self._prev_cycle = 0
+        self._cyc_seeds = self._cycle_seeds(0)
+        self.answers = AnswerBudget(self.n_joints, answer_window)
+
+    def _cycle_seeds(self, cycle: int) -> tuple[int, ...]:
+        return tuple(feedback_seed(s, cycle) for s in self._fb_seeds)
+
+    def _begin_cycle(self, cycle: int) -> None:
+        self.answers.request(cycle)
+        if cycle != self._cycle:
+            self._cyc_seeds = self._cycle_seeds(cycle)
+            self._prev_cycle, self._cycle = self._cycle, cycle
+
+    def _not_current(self, frame: Frame, joint: int) -> DecodeError:
+        """The reject for a feedback frame whose CRC fails for the current cycle."""
+        d, prev = frame.data, self._prev_cycle
+        if _crc(feedback_seed(self._fb_seeds[joint], prev), d, 7) == d[7]:
+            self._checkers[joint].check(d[6] >> 4)  # the drive's sequence goes on
+            return _reject(RejectReason.STALE, frame, joint, f"answers cycle {prev}")
+        return _reject(RejectReason.CRC_MISMATCH, frame, joint)
 
     # -- receive ------------------------------------------------------------------------
     def decode(self, frame: Frame) -> JointState | DriveStatus:
@@ -215,12 +260,16 @@ class SmcdController(_Native):
         kind, joint, seed = entry
         d = frame.data
         if kind == _K_FEEDBACK:
+            if not self.answers.take(joint):
+                raise _reject(RejectReason.SECOND_SOURCE, frame, joint,
+                              f"more frames than SYNCs asked for (cycle {self._cycle})")
             if len(d) != 8:
                 raise _reject(RejectReason.WRONG_DLC, frame, joint, f"{len(d)} != 8")
             t = CRC8_TABLE
+            seed = self._cyc_seeds[joint]
             s = t[t[t[t[t[t[t[seed ^ d[0]] ^ d[1]] ^ d[2]] ^ d[3]] ^ d[4]] ^ d[5]] ^ d[6]]
             if s ^ CRC8_XOROUT != d[7]:
-                raise _reject(RejectReason.CRC_MISMATCH, frame, joint)
+                raise self._not_current(frame, joint)
             pos, vel, sc, _ = L.FEEDBACK.unpack(d)
             counter = sc >> 4
             reason = self._checkers[joint].check(counter)
@@ -270,9 +319,15 @@ class SmcdController(_Native):
         return [self._torque(j, tau, enable, 0) for j, tau in enumerate(torques)]
 
     def trigger_frames(self, cycle: int) -> tuple[Frame, ...]:
-        cycle &= 0xFFFFFFFF  # the cycle counter wraps by definition
+        """SYNC(cycle); starts the cycle's answer accounting (the same cycle again: a retry)."""
+        cycle &= _CYCLE_MASK  # the cycle counter wraps by definition
+        self._begin_cycle(cycle)
         head = cycle.to_bytes(4, "little")
         return (Frame(L.ID_SYNC, head + _BYTE[_crc(self._sync_seed, head, 4)]),)
+
+    def retry_frames(self, cycle: int) -> tuple[Frame, ...]:
+        """Ask every drive to answer `cycle` again (lockstep: a lost answer)."""
+        return self.trigger_frames(cycle)
 
     def heartbeat_frame(self, state: int, fault_code: int) -> Frame:
         if not 0 <= state <= 0xFF:
@@ -340,6 +395,7 @@ class SmcdDrive(_Native):
             self._add_rx(i, _K_UNHANDLED, j)
         self._fb_counter = [0] * self.n_joints
         self._st_counter = [0] * self.n_joints
+        self.cycle = 0  # the newest SYNC's cycle: what feedback answers by default
 
     def decode(self, frame: Frame) -> Sync | TorqueCommand | DriveRequest | ControllerStatus:
         kind, joint, seed = self._lookup(frame)
@@ -367,7 +423,9 @@ class SmcdDrive(_Native):
                 raise _reject(RejectReason.WRONG_DLC, frame)
             if _crc(seed, d, 4) != d[4]:
                 raise _reject(RejectReason.CRC_MISMATCH, frame)
-            return Sync(L.SYNC.unpack(d)[0])
+            cycle = L.SYNC.unpack(d)[0]
+            self.cycle = cycle
+            return Sync(cycle)
         if kind == _K_REQUEST:
             if n != L.REQUEST.size:
                 raise _reject(RejectReason.WRONG_DLC, frame)
@@ -390,8 +448,10 @@ class SmcdDrive(_Native):
         raise _reject(RejectReason.UNHANDLED, frame, joint if joint >= 0 else None)
 
     def encode_feedback(
-        self, joint: int, position: float, velocity: float, status: int = 0
+        self, joint: int, position: float, velocity: float, status: int = 0,
+        cycle: int | None = None,
     ) -> Frame:
+        """The answer to SYNC(`cycle`) (default: the newest SYNC this role decoded)."""
         self._joint(joint)
         pos = _scale(position, _POS_INV, "position")
         _check_raw(pos, *POSITION_RAW, "position", position, "rad")
@@ -402,7 +462,8 @@ class SmcdDrive(_Native):
         c = self._fb_counter[joint]
         self._fb_counter[joint] = (c + 1) & 15
         head = _FEEDBACK_HEAD.pack(pos, vel, status | (c << 4))
-        return Frame(self._fb_ids[joint], head + _BYTE[_crc(self._fb_seeds[joint], head, 7)])
+        seed = feedback_seed(self._fb_seeds[joint], self.cycle if cycle is None else cycle)
+        return Frame(self._fb_ids[joint], head + _BYTE[_crc(seed, head, 7)])
 
     def encode_status(self, joint: int, state: DriveState, fault_bits: int = 0) -> Frame:
         self._joint(joint)

@@ -78,15 +78,26 @@ def test_sigkilled_daemon_drive_watchdog_zeros_torque(tmp_path):
     assert run.emulator["watchdog_trips"] >= 2
 
 
-def test_five_percent_drop_loop_keeps_running_and_counts(tmp_path):
-    run = run_hil(tmp_path, overrides=LOCKSTEP, faults=("drop:0.05",), duration=1.5,
+@pytest.mark.parametrize("retry_s", [0.0, 0.005], ids=["no-retry", "retry"])
+def test_five_percent_drop_loop_keeps_running_and_counts(tmp_path, retry_s):
+    cfg = deep_merge(LOCKSTEP, {"daemon": {"lockstep_retry_s": retry_s}})
+    run = run_hil(tmp_path, overrides=cfg, faults=("drop:0.05",), duration=1.5,
                   daemon_ok=(0,), seed=7)
     s = run.stats["stats"]
     dropped = run.emulator["faults"]["drop"]
     assert run.stats["faults"] == [] and s["cycles"] == 1500
     assert 0.05 * 1500 < dropped < 0.2 * 2 * 1500
-    rejected = sum(s["rejections"].values())  # the frame after a drop skips a counter
-    assert dropped / 2 <= s["bad_cycles"] <= dropped + rejected, (dropped, s)
+    if retry_s:  # a lost answer is asked for again (same SYNC): the cycle completes
+        print(f"drop:0.05: {dropped} dropped, {s['lockstep_retries']} retries, "
+              f"{s['bad_cycles']} bad cycles")
+        # each loss is asked for again (its answer skips a counter: one more retry); a slow
+        # emulator on a shared machine adds a few needless ones
+        assert s["lockstep_retries"] >= dropped / 2
+        assert s["bad_cycles"] < dropped / 4, s
+        assert run.emulator["sync_repeats"] == s["lockstep_retries"]
+    else:
+        rejected = sum(s["rejections"].values())  # the frame after a drop skips a counter
+        assert dropped / 2 <= s["bad_cycles"] <= dropped + rejected, (dropped, s)
     tt = run.torque()
     assert len(tt.t_ns) >= 2 * 1500 and tt.enable[: 2 * 1400].all()
 
@@ -122,22 +133,23 @@ def test_corrupt_feedback_rejected_counted_and_faults_where_configured(tmp_path,
         assert 20 < rej[reason] < 250, rej
 
 
-@pytest.mark.parametrize("latch", [False, True], ids=["count", "fault_on_reject"])
+@pytest.mark.parametrize("latch", [False, True], ids=["warn", "fault"])
 def test_rogue_node_spoofing_feedback_rejected(tmp_path, latch):
+    """The emulator's rogue sends valid frames for the current cycle: a second source."""
     cfg = deep_merge(REALTIME, {"daemon": {"max_bad_cycles": 1000}})
-    if latch:
-        cfg["daemon"]["fault_on_reject"] = ["NOT_FINITE", "COUNTER_SKIPPED"]
+    if not latch:
+        cfg["daemon"]["on_second_source"] = "warn"
     run = run_hil(tmp_path, overrides=cfg, mode="realtime", faults=("rogue:100",),
                   duration=1.0, daemon_ok=(4,) if latch else (0,))
     rej = run.stats["stats"]["rejections"]
     print("rogue: rejections", rej, "emulator", run.emulator["faults"])
     if latch:  # the first spoofed frame latches FAULT (and the drives stop: no more rogues)
-        assert run.emulator["faults"]["rogue"] >= 1 and sum(rej.values()) >= 1, rej
-        assert run.stats["faults"][0]["cause"] == "FEEDBACK_REJECTED"
+        assert run.emulator["faults"]["rogue"] >= 1 and rej.get("SECOND_SOURCE", 0) >= 1, rej
+        assert run.stats["faults"][0]["cause"] == "SECOND_SOURCE"
         assert_zero_then_none(run, 10)
     else:
         assert run.emulator["faults"]["rogue"] > 50
-        assert sum(rej.values()) > 50, rej
+        assert rej.get("SECOND_SOURCE", 0) >= 0.9 * run.emulator["faults"]["rogue"], rej
         assert run.stats["faults"] == [] and run.stats["stats"]["cycles"] == 1000
 
 
@@ -173,4 +185,20 @@ def test_sigterm_mid_run_zero_torque_exit_0_complete_mcap(tmp_path):
     for j in (0, 1):
         last = tt.torque[tt.joint == j][-1], tt.enable[tt.joint == j][-1]
         assert last == (0.0, False), last
+    assert all(d["state"] == "DISABLED" for d in run.emulator["drives"])
+
+
+def test_lockstep_defaults_ride_through_lost_frames(tmp_path):
+    """With the defaults the docs show (no LOCKSTEP overrides): a lost feedback frame is asked
+    for again within the drives' watchdog, so `smcd demo --fault drop:0.01` runs to its end."""
+    run = run_hil(tmp_path, overrides={}, faults=("drop:0.01",), duration=2.0, seed=1,
+                  daemon_ok=(0, 4))
+    s = run.stats["stats"]
+    dropped = run.emulator["faults"]["drop"]
+    print(f"drop:0.01 with defaults: {dropped} dropped, faults {run.stats['faults']}, "
+          f"retries {s.get('lockstep_retries')}, bad {s['bad_cycles']}")
+    assert dropped >= 10  # the scenario did lose frames ...
+    assert run.stats["faults"] == [] and run.codes["daemon"] == 0  # ... and nothing latched
+    assert s["cycles"] == 2000
+    assert run.emulator["watchdog_trips"] == 0
     assert all(d["state"] == "DISABLED" for d in run.emulator["drives"])

@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 
 import can
 import pytest
 from test_daemon_helpers import Harness, config
 
 from smcd.bus import CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_RX_PASSIVE
-from smcd.protocol import DriveState, Frame
+from smcd.protocol import DriveState, Frame, RejectReason
 
 RUN_CYCLES = 200  # cycles of normal running before the fault is injected
 
@@ -89,13 +90,14 @@ def test_corrupt_crc_counts_then_faults():
         reset_rearms(h)
 
 
-def test_repeated_counter_counts_then_faults():
+def test_repeated_frame_counts_then_faults():
     with Harness(config(max_bad_cycles=4)) as h:
         running(h)
         first: dict[int, Frame] = {}
-        h.drive.mutate = lambda f, j: first.setdefault(j, f)
+        h.drive.mutate = lambda f, j: first.setdefault(j, f)  # a drive stuck on one frame
         assert_fail_safe(h, "FEEDBACK_LOST")
-        assert h.daemon.status()["stats"]["rejections"]["COUNTER_REPEATED"] >= 4
+        # it answers the cycle it was made for only: no later cycle takes it
+        assert h.daemon.status()["stats"]["rejections"]["CRC_MISMATCH"] >= 4
 
 
 def test_rejection_configured_fatal():
@@ -105,8 +107,9 @@ def test_rejection_configured_fatal():
         assert_fail_safe(h, "FEEDBACK_REJECTED")
 
 
-def test_isolated_bad_frames_only_count():
-    with Harness(config(max_bad_cycles=3)) as h:
+@pytest.mark.parametrize("retry_s", [0.0, 0.01], ids=["no-retry", "retry"])
+def test_isolated_bad_frames_only_count(retry_s):
+    with Harness(config(max_bad_cycles=3, lockstep_retry_s=retry_s)) as h:
         running(h)
         n = [0]
 
@@ -117,7 +120,12 @@ def test_isolated_bad_frames_only_count():
         h.drive.mutate = every_10th
         running(h, 400)
         assert h.daemon.state.name == "RUNNING"
-        assert h.daemon.stats.bad_cycles >= 10
+        s = h.daemon.stats
+        if retry_s:  # each lost frame is asked for again (same SYNC), within the cycle
+            assert s.lockstep_retries >= 10 and h.drive.retries == s.lockstep_retries
+            assert s.bad_cycles <= s.lockstep_retries // 10  # a retry lost too: rare
+        else:
+            assert s.bad_cycles >= 10 and s.lockstep_retries == 0
 
 
 @pytest.mark.parametrize("cause,override", [
@@ -131,6 +139,44 @@ def test_plausibility(cause, override):
         assert_fail_safe(h, cause)
         h.drive.override = None
         reset_rearms(h)
+
+
+@pytest.mark.parametrize("offset,why", [(0.05, "velocity_max"), (0.015, "off its reported")])
+def test_position_jump_across_cycles_is_implausible(offset, why):
+    """Every sample in limits, but the position moved more than the velocity (reported, or
+    the limit) allows between two cycles: FEEDBACK_IMPLAUSIBLE."""
+    with Harness(config()) as h:
+        running(h)
+        h.drive.override = lambda q, dq: ((q[0] + offset, q[1]), dq)
+        assert_fail_safe(h, "FEEDBACK_IMPLAUSIBLE")
+        assert why in h.daemon.faults[-1]["detail"], h.daemon.faults[-1]
+        h.drive.override = None
+        reset_rearms(h)
+
+
+def test_duplicated_feedback_is_a_second_source():
+    with Harness(config()) as h:
+        running(h)
+
+        def twice(f, j):
+            if j == 1:
+                h.drive._send(f)  # the same frame once more, as a duplicating node would
+            return f
+
+        h.drive.mutate = twice
+        assert_fail_safe(h, "SECOND_SOURCE")
+        assert h.daemon.stats.rejections[int(RejectReason.SECOND_SOURCE)] >= 1
+        h.drive.mutate = None
+        reset_rearms(h)
+
+
+def test_second_source_warn_rejects_the_extra_frames_and_runs_on():
+    with Harness(config(on_second_source="warn")) as h:
+        running(h)
+        h.drive.mutate = lambda f, j: (h.drive._send(f), f)[1]
+        running(h, 200)
+        assert h.daemon.state.name == "RUNNING" and h.daemon.faults == deque()
+        assert h.daemon.stats.rejections[int(RejectReason.SECOND_SOURCE)] >= 2 * 200
 
 
 class NanLaw:

@@ -39,7 +39,9 @@ class Drive:
         self.enabled = False
         self.state = DriveState.DISABLED
         self.tau = [0.0] * self.n
-        self.syncs = 0  # SYNCs seen
+        self.syncs = 0  # cycles seen (a repeated SYNC, the daemon's retry, is not a new one)
+        self.retries = 0  # repeated SYNCs: answered again at the same plant time
+        self._cycle = None
         self.torques: list[tuple[int, int, float, bool]] = []  # (sync index, joint, tau, enable)
         self.heartbeats = []
         self.answer = True  # False: stop answering SYNCs
@@ -75,14 +77,17 @@ class Drive:
 
     def _handle(self, m) -> None:
         if isinstance(m, Sync):
-            self.syncs += 1
+            repeat = m.cycle == self._cycle
+            self._cycle = m.cycle
+            self.syncs += not repeat
+            self.retries += repeat
             if self.fault_after is not None and self.syncs >= self.fault_after:
                 self.fault_after = None
                 self.enabled = False
                 self._status(DriveState.FAULT)
             if not self.answer:
                 return
-            if self.enabled and not self._first:
+            if self.enabled and not self._first and not repeat:
                 self.plant.advance(tuple(self.tau), self.period)
             self._first = False
             q = (self.plant.q1, self.plant.q2)

@@ -268,8 +268,11 @@ def test_delay_holds_feedback_back():
 def test_corrupt_crc_is_rejected_by_the_daemon():
     r, got = run_faulted(["corrupt-crc:0.25"], 100)
     bad = [f for g in got for f in g if isinstance(f, DecodeError)
-           and f.reason == RejectReason.CRC_MISMATCH]
+           and f.reason in (RejectReason.CRC_MISMATCH, RejectReason.STALE)]
     assert len(bad) == r.em.faults.counts["corrupt-crc"] > 20
+    # the CRC is bound to the cycle: a flipped CRC byte can pass for the previous cycle's
+    # answer (STALE), never for the current one
+    assert sum(f.reason == RejectReason.CRC_MISMATCH for f in bad) > 0.8 * len(bad)
 
 
 @pytest.mark.parametrize("kind,reason", [("counter-repeat", RejectReason.COUNTER_REPEATED),
@@ -301,13 +304,16 @@ def test_stuck_encoder_freezes_one_joint():
     assert np.ptp(a["q"][150:, 0]) > 1e-3  # the arm moved, the reading did not
 
 
-def test_rogue_frames_have_valid_crc_and_wrong_counters():
+def test_rogue_frames_have_valid_crc_and_are_a_second_source():
     r, got = run_faulted(["rogue:100"], 200)
     rej = [f for g in got for f in g if isinstance(f, DecodeError)]
     n = r.em.faults.counts["rogue"]
     assert n == pytest.approx(100 * 0.2, abs=2)
-    assert rej and all(f.reason in (RejectReason.COUNTER_SKIPPED,
-                                    RejectReason.COUNTER_REPEATED) for f in rej)
+    # each rogue frame is one frame more than the SYNCs asked for: it, or the drive's own
+    # answer after it, is SECOND_SOURCE; its counter 8 away makes the rest skips
+    assert sum(f.reason == RejectReason.SECOND_SOURCE for f in rej) == n
+    assert all(f.reason in (RejectReason.SECOND_SOURCE, RejectReason.COUNTER_SKIPPED,
+                            RejectReason.COUNTER_REPEATED) for f in rej)
 
 
 def test_flood_of_unrelated_ids():

@@ -108,3 +108,33 @@ def test_cantools_encoding_is_accepted_by_our_decoder(db):
     raw[-1] = e2e_crc(data_id_seed(msg.frame_id), bytes(raw[:-1]))
     cmd = drive.decode(Frame(msg.frame_id, bytes(raw)))
     assert cmd.joint == 4 and abs(cmd.torque + 12.34) < 1e-9 and cmd.enable
+
+
+def test_cantools_feedback_bound_to_the_sync_it_answers(db):
+    """A feedback frame built from the DBC and the documented CRC (data id, then the SYNC's
+    cycle as u32 LE, then the payload) is taken in that cycle only."""
+    import struct
+
+    from smcd.protocol import DecodeError, Frame, RejectReason
+    from smcd.protocol.e2e import crc8_update, data_id_seed, e2e_crc
+
+    ctrl = make_controller("smcd", NODES)
+    msg = db.get_message_by_name("SMCD_Feedback_N07")
+
+    def answer(cycle, counter):
+        raw = bytearray(msg.encode({"Position": 1.25, "Velocity": -0.5, "Status": 1,
+                                    "Counter": counter, "CRC": 0}))
+        seed = crc8_update(data_id_seed(msg.frame_id), struct.pack("<I", cycle))
+        raw[-1] = e2e_crc(seed, bytes(raw[:-1]))
+        return Frame(msg.frame_id, bytes(raw))
+
+    for k in (40, 41, 42):
+        ctrl.trigger_frames(k)
+    with pytest.raises(DecodeError) as err:
+        ctrl.decode(answer(41, 0))  # a late answer to cycle 41: not taken as 42's
+    assert err.value.reason == RejectReason.STALE
+    with pytest.raises(DecodeError) as err:
+        ctrl.decode(answer(40, 0))
+    assert err.value.reason == RejectReason.CRC_MISMATCH
+    state = ctrl.decode(answer(42, 1))
+    assert state.joint == NODES.index(7) and abs(state.position - 1.25) < 1e-9

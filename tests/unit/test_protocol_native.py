@@ -20,7 +20,7 @@ from smcd.protocol import (
 )
 from smcd.protocol import smcd_layout as L
 from smcd.protocol import smcd_native as N
-from smcd.protocol.e2e import CounterChecker, crc8, data_id_seed, e2e_crc
+from smcd.protocol.e2e import CounterChecker, crc8, crc8_update, data_id_seed, e2e_crc
 
 NODES = [3, 0, 15, 7]
 
@@ -236,11 +236,66 @@ def test_reserved_bits_and_bad_enums_are_out_of_range():
 def test_fast_crc_paths_agree_with_general_crc():
     ctrl, drive = pair()
     for k in range(50):
-        fb = drive.encode_feedback(k % 4, k * 0.1, -k * 0.01)
+        cycle = k * 977 + 2**31
+        fb = drive.encode_feedback(k % 4, k * 0.1, -k * 0.01, cycle=cycle)
         tq = ctrl.encode_torque(k % 4, k * 0.37 - 9)
-        for f in (fb, tq):
-            seed = data_id_seed(f.arbitration_id)
-            assert e2e_crc(seed, f.data[:-1]) == f.data[-1]
+        fb_seed = crc8_update(data_id_seed(fb.arbitration_id), cycle.to_bytes(4, "little"))
+        assert e2e_crc(fb_seed, fb.data[:-1]) == fb.data[-1]
+        assert e2e_crc(data_id_seed(tq.arbitration_id), tq.data[:-1]) == tq.data[-1]
+
+
+def test_feedback_answers_the_sync_the_drive_saw():
+    ctrl, drive = pair()
+    for k in (0, 1, 2**32 - 1, 5):
+        (sync,) = ctrl.trigger_frames(k)
+        ctrl.reset_counters()
+        assert drive.decode(sync).cycle == k == drive.cycle
+        q = 1e-3 * (k % 999)
+        assert ctrl.decode(drive.encode_feedback(0, q, 0.0)).position == pytest.approx(q)
+    old = drive.encode_feedback(1, 0.0, 0.0)  # answers cycle 5
+    ctrl.trigger_frames(6)
+    with pytest.raises(DecodeError) as err:
+        ctrl.decode(old)  # late: not an answer to cycle 6
+    assert err.value.reason == RejectReason.STALE
+    ctrl.trigger_frames(7)
+    with pytest.raises(DecodeError) as err:
+        ctrl.decode(old)  # older (or replayed)
+    assert err.value.reason == RejectReason.CRC_MISMATCH
+
+
+def test_more_feedback_frames_than_syncs_is_a_second_source():
+    ctrl, drive = pair()
+    rogue = make_drive("smcd", NODES)
+
+    def sync(k):
+        drive.decode(ctrl.trigger_frames(k)[0])
+        ctrl.reset_counters()  # the rolling counter is not what this test is about
+
+    sync(1)
+    first = drive.encode_feedback(0, 0.5, 0.0)
+    ctrl.decode(first)
+    forged = rogue.encode_feedback(0, 0.8, 0.0, cycle=1)
+    for extra in (first, forged, Frame(first.arbitration_id, b"x")):
+        with pytest.raises(DecodeError) as err:  # a duplicate, a forged next counter, garbage
+            ctrl.decode(extra)
+        assert err.value.reason == RejectReason.SECOND_SOURCE
+    ctrl.decode(drive.encode_feedback(1, 0.5, 0.0))  # the other node's one answer is fine
+    # an answer one cycle late still fits (it was owed), then the current one
+    sync(2)
+    ctrl.decode(drive.encode_feedback(0, 0.5, 0.0))
+    late = drive.encode_feedback(1, 0.5, 0.0, cycle=2)
+    sync(3)
+    with pytest.raises(DecodeError) as err:
+        ctrl.decode(late)
+    assert err.value.reason == RejectReason.STALE  # not used ...
+    ctrl.decode(drive.encode_feedback(1, 0.5, 0.0))  # ... nor counted against the source
+    # a retry (the same SYNC again) asks for one more answer each
+    ctrl.decode(drive.encode_feedback(0, 0.5, 0.0))
+    drive.decode(ctrl.retry_frames(3)[0])
+    ctrl.decode(drive.encode_feedback(0, 0.5, 0.0))
+    with pytest.raises(DecodeError) as err:
+        ctrl.decode(drive.encode_feedback(0, 0.5, 0.0))
+    assert err.value.reason == RejectReason.SECOND_SOURCE
 
 
 def test_sequences_and_filters():
