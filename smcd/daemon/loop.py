@@ -43,6 +43,7 @@ REASON_NAMES = {int(r): r.name for r in RejectReason}
 _LEVEL = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERROR: 4}
 _RUNNING = (State.ARMED, State.RUNNING)
 _SECOND_SOURCE = int(RejectReason.SECOND_SOURCE)
+_STALE = int(RejectReason.STALE)
 
 
 def check_config(cfg: Config) -> None:
@@ -498,7 +499,7 @@ class Daemon:
             return
         fb0, fb1 = cast(JointState, self._fb[0]), cast(JointState, self._fb[1])  # complete
         q1, dq1, q2, dq2 = fb0.position, fb0.velocity, fb1.position, fb1.velocity
-        cause = self._plausible(fb0, fb1) or self._consistent(k, fb0, fb1)
+        cause = self._plausible(fb0, fb1) or self._consistent(fb0, fb1)
         if cause is not None:
             self._enter_fault(*cause)
             return
@@ -613,12 +614,14 @@ class Daemon:
         return None
 
     # -- receive (receiver thread) ---------------------------------------------------------
-    def _consistent(self, k: int, *fbs: JointState) -> tuple[Fault, str] | None:
+    def _consistent(self, *fbs: JointState) -> tuple[Fault, str] | None:
         """Plausibility across cycles: each joint's position change since the sample used
-        last against the velocity limit and the reported velocities (trapezoid)."""
+        last against the velocity limit and the reported velocities (trapezoid), over the
+        cycles between the two samples."""
         tol = self._jump
         prev = self._prev
         for j, fb in enumerate(fbs):
+            k = self._fb_k[j]
             p = prev[j]
             prev[j] = (k, fb.position, fb.velocity)
             if p is None or tol is None:
@@ -656,9 +659,22 @@ class Daemon:
         now = time.monotonic_ns()
         if type(m) is JointState:
             j = m.joint
+            k = self._cur_k
+            if m.cycle >= 0 and m.cycle != k & 0xFFFFFFFF:
+                # a late answer (to the cycle triggered before): realtime uses it while this
+                # cycle's is not in, as a sample one cycle old; lockstep never (determinism)
+                if self.lockstep or self._fresh[j]:
+                    self.stats.rejections[_STALE] += 1
+                    if _STALE in self._fatal_reasons and self.state in _RUNNING and (
+                            self._async_fault is None):
+                        self._async_fault = (Fault.FEEDBACK_REJECTED,
+                                             f"joint {j}: STALE: answers cycle {m.cycle}")
+                    return
+                self.stats.late_feedback += 1
+                k -= (k - m.cycle) & 0xFFFFFFFF
             self._fb[j] = m
             self._fb_t[j] = now
-            self._fb_k[j] = self._cur_k
+            self._fb_k[j] = k
             self.stats.feedback_frames += 1
             if not self._fresh[j]:
                 self._fresh[j] = True

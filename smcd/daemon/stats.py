@@ -81,6 +81,7 @@ class LoopStats:
         self.torque_frames = 0
         self.lockstep_timeouts = 0
         self.lockstep_retries = 0  # lockstep: the cycle's trigger sent again (a lost answer)
+        self.late_feedback = 0  # realtime: answers to the cycle before, used one cycle old
 
     def as_dict(self, reason_names: dict[int, str]) -> dict[str, Any]:
         return {
@@ -88,7 +89,7 @@ class LoopStats:
             "saturated_cycles": self.saturated_cycles,
             "feedback_frames": self.feedback_frames, "status_frames": self.status_frames,
             "torque_frames": self.torque_frames, "lockstep_timeouts": self.lockstep_timeouts,
-            "lockstep_retries": self.lockstep_retries,
+            "lockstep_retries": self.lockstep_retries, "late_feedback": self.late_feedback,
             "lateness": self.lateness.summary(), "compute": self.compute.summary(),
             "rejections": {reason_names[i]: c for i, c in enumerate(self.rejections)
                            if c and i in reason_names},

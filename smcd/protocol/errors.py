@@ -37,8 +37,8 @@ REJECT_TEXT: dict[RejectReason, str] = {
     RejectReason.OUT_OF_RANGE: "a field holds a value outside its documented range",
     RejectReason.WRONG_FORMAT: "frame format mismatch (extended/standard id, FD or remote flag)",
     RejectReason.UNHANDLED: "known message that this role does not consume",
-    RejectReason.STALE: "a valid answer to the previous trigger's cycle, not the current one "
-    "(late, or the second answer to a retried cycle)",
+    RejectReason.STALE: "a valid answer to an earlier cycle than the current one, not used "
+    "(lockstep, or a newer answer was in)",
     RejectReason.SECOND_SOURCE: "more frames on a drive's feedback id than the cycle asked for "
     "(a second sender on the bus)",
 }

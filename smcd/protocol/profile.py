@@ -67,6 +67,7 @@ class JointState(NamedTuple):
     velocity: float  # rad/s
     status: int  # StatusBits
     counter: int  # rolling counter, -1 where the profile has none
+    cycle: int = -1  # the trigger's cycle it answers, -1 where the frame does not say
 
 
 class DriveStatus(NamedTuple):

@@ -13,11 +13,11 @@ Encoding rounds to the nearest step; a value outside its range or not finite rai
 counter, in that order, and raises `DecodeError` with the first failing reason.
 
 Feedback is bound to the cycle it answers (its CRC covers the SYNC's cycle number, see
-`smcd_layout`): the controller role starts cycle k in `trigger_frames(k)` and takes only
-answers to k. One that validates for the cycle triggered before instead is STALE (late, or
-the second answer to a retried cycle); any other fails the CRC (CRC_MISMATCH: older or
-replayed answers, corrupted frames -- with an 8-bit CRC about 1 corrupted frame in 256 passes
-for STALE). Every frame
+`smcd_layout`): the controller role starts cycle k in `trigger_frames(k)` and takes answers
+to k, and to the cycle triggered before (late), each decoded with the cycle it answers
+(`JointState.cycle`: the daemon decides what a late one is worth); any other fails the CRC
+(CRC_MISMATCH: older or replayed answers, corrupted frames -- with an 8-bit CRC about 1
+corrupted frame in 256 passes for a late answer instead). Every frame
 on a drive's feedback id, valid or not, spends one answer of an `AnswerBudget` (one per SYNC
 of the last `answer_window` cycles, so a late one still fits); a frame beyond it is
 SECOND_SOURCE: another sender on that id. The
@@ -242,14 +242,6 @@ class SmcdController(_Native):
             self._cyc_seeds = self._cycle_seeds(cycle)
             self._prev_cycle, self._cycle = self._cycle, cycle
 
-    def _not_current(self, frame: Frame, joint: int) -> DecodeError:
-        """The reject for a feedback frame whose CRC fails for the current cycle."""
-        d, prev = frame.data, self._prev_cycle
-        if _crc(feedback_seed(self._fb_seeds[joint], prev), d, 7) == d[7]:
-            self._checkers[joint].check(d[6] >> 4)  # the drive's sequence goes on
-            return _reject(RejectReason.STALE, frame, joint, f"answers cycle {prev}")
-        return _reject(RejectReason.CRC_MISMATCH, frame, joint)
-
     # -- receive ------------------------------------------------------------------------
     def decode(self, frame: Frame) -> JointState | DriveStatus:
         entry = self._rx.get(frame.arbitration_id)
@@ -268,14 +260,18 @@ class SmcdController(_Native):
             t = CRC8_TABLE
             seed = self._cyc_seeds[joint]
             s = t[t[t[t[t[t[t[seed ^ d[0]] ^ d[1]] ^ d[2]] ^ d[3]] ^ d[4]] ^ d[5]] ^ d[6]]
+            cycle = self._cycle
             if s ^ CRC8_XOROUT != d[7]:
-                raise self._not_current(frame, joint)
+                cycle = self._prev_cycle  # a late answer? (else CRC_MISMATCH)
+                if _crc(feedback_seed(self._fb_seeds[joint], cycle), d, 7) != d[7]:
+                    raise _reject(RejectReason.CRC_MISMATCH, frame, joint)
             pos, vel, sc, _ = L.FEEDBACK.unpack(d)
             counter = sc >> 4
             reason = self._checkers[joint].check(counter)
             if reason is not None:
                 raise _reject(reason, frame, joint, f"counter {counter}")
-            return JointState(joint, pos * POSITION_SCALE, vel * VELOCITY_SCALE, sc & 15, counter)
+            return JointState(joint, pos * POSITION_SCALE, vel * VELOCITY_SCALE, sc & 15, counter,
+                              cycle)
         if kind == _K_STATUS:
             if len(d) != L.DRIVE_STATUS.size:
                 raise _reject(RejectReason.WRONG_DLC, frame, joint)

@@ -268,11 +268,13 @@ def test_delay_holds_feedback_back():
 def test_corrupt_crc_is_rejected_by_the_daemon():
     r, got = run_faulted(["corrupt-crc:0.25"], 100)
     bad = [f for g in got for f in g if isinstance(f, DecodeError)
-           and f.reason in (RejectReason.CRC_MISMATCH, RejectReason.STALE)]
-    assert len(bad) == r.em.faults.counts["corrupt-crc"] > 20
+           and f.reason == RejectReason.CRC_MISMATCH]
     # the CRC is bound to the cycle: a flipped CRC byte can pass for the previous cycle's
-    # answer (STALE), never for the current one
-    assert sum(f.reason == RejectReason.CRC_MISMATCH for f in bad) > 0.8 * len(bad)
+    # answer (a late one, which lockstep never uses), never for the current one
+    late = [f for k, g in enumerate(got) for f in g if isinstance(f, JointState)
+            and f.cycle != k]
+    n = r.em.faults.counts["corrupt-crc"]
+    assert n > 20 and 0.8 * n < len(bad) <= len(bad) + len(late) <= n
 
 
 @pytest.mark.parametrize("kind,reason", [("counter-repeat", RejectReason.COUNTER_REPEATED),

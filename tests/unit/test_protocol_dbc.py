@@ -130,9 +130,7 @@ def test_cantools_feedback_bound_to_the_sync_it_answers(db):
 
     for k in (40, 41, 42):
         ctrl.trigger_frames(k)
-    with pytest.raises(DecodeError) as err:
-        ctrl.decode(answer(41, 0))  # a late answer to cycle 41: not taken as 42's
-    assert err.value.reason == RejectReason.STALE
+    assert ctrl.decode(answer(41, 0)).cycle == 41  # a late answer, not taken as 42's
     with pytest.raises(DecodeError) as err:
         ctrl.decode(answer(40, 0))
     assert err.value.reason == RejectReason.CRC_MISMATCH

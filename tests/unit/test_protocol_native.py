@@ -254,9 +254,7 @@ def test_feedback_answers_the_sync_the_drive_saw():
         assert ctrl.decode(drive.encode_feedback(0, q, 0.0)).position == pytest.approx(q)
     old = drive.encode_feedback(1, 0.0, 0.0)  # answers cycle 5
     ctrl.trigger_frames(6)
-    with pytest.raises(DecodeError) as err:
-        ctrl.decode(old)  # late: not an answer to cycle 6
-    assert err.value.reason == RejectReason.STALE
+    assert ctrl.decode(old).cycle == 5  # late: an answer to cycle 5, not to 6
     ctrl.trigger_frames(7)
     with pytest.raises(DecodeError) as err:
         ctrl.decode(old)  # older (or replayed)
@@ -285,10 +283,8 @@ def test_more_feedback_frames_than_syncs_is_a_second_source():
     ctrl.decode(drive.encode_feedback(0, 0.5, 0.0))
     late = drive.encode_feedback(1, 0.5, 0.0, cycle=2)
     sync(3)
-    with pytest.raises(DecodeError) as err:
-        ctrl.decode(late)
-    assert err.value.reason == RejectReason.STALE  # not used ...
-    ctrl.decode(drive.encode_feedback(1, 0.5, 0.0))  # ... nor counted against the source
+    assert ctrl.decode(late).cycle == 2  # decoded as the answer it is (the daemon decides)
+    assert ctrl.decode(drive.encode_feedback(1, 0.5, 0.0)).cycle == 3  # not a second source
     # a retry (the same SYNC again) asks for one more answer each
     ctrl.decode(drive.encode_feedback(0, 0.5, 0.0))
     drive.decode(ctrl.retry_frames(3)[0])
