@@ -47,7 +47,7 @@ class Rogue:
     """One attack on the bus `bus_kw` (python-can keyword arguments), run on a thread."""
 
     def __init__(self, bus_kw: dict, attack: str, *, nodes=(1, 2), node: int = 1,
-                 warmup_s: float = 0.3, capture_s: float = 0.5, rate_hz: float = 2000.0,
+                 warmup_s: float = 0.2, capture_s: float = 0.5, rate_hz: float = 2000.0,
                  offset: float = 0.3, max_frames: int = 1000, attack_s: float = 0.5,
                  max_s: float = 20.0) -> None:
         if attack not in ("replay", "spoof", "duplicate"):

@@ -15,7 +15,7 @@ from smcd.hil import deep_merge
 
 pytestmark = pytest.mark.hil
 
-DURATION = 1.5
+DURATION = 3.0  # scenario seconds: room for the attack however fast lockstep runs
 # realtime at 500 Hz: at 1 kHz three Python processes on two shared cores read the bus
 # several periods late at times, and such answers are stale (they answer an older SYNC)
 MODES = {"lockstep": LOCKSTEP,
