@@ -1,8 +1,9 @@
 """Attacks by a rogue node on the shared bus (tests/hil/rogue.py: a separate python-can
 socketcand client written from the spec): replay of captured feedback, a counter-following
 spoof, duplicated frames; lockstep and realtime. In each, the daemon latches SECOND_SOURCE
-within a few cycles of the first attack frame, and the emulator's ground truth shows the arm
-inside the speed and position range of the undisturbed run until then."""
+(a spoof that wins the race: FEEDBACK_IMPLAUSIBLE) within a cycle of the first extra frame on
+the bus, and the emulator's ground truth shows the arm inside the speed and position range of
+the undisturbed run until then."""
 
 from __future__ import annotations
 
@@ -107,7 +108,11 @@ def test_rogue_on_the_bus_latches_second_source_before_the_arm_strays(tmp_path, 
           f"truth before the fault: max|dq| {dq.max(axis=0).round(3).tolist()} rad/s vs "
           f"undisturbed {np.abs(ref['dq'][same_window]).max(axis=0).round(3).tolist()} "
           f"(same window), {ref_dq.round(3).tolist()} (whole run)")
-    assert f["cause"] == "SECOND_SOURCE" and f["state"] == "RUNNING", f
+    # a spoof that wins the race (realtime: the drive's answer came late) is caught by its
+    # 0.3 rad jump before the law sees it; otherwise, and for the others: the second source
+    causes = ("SECOND_SOURCE", "FEEDBACK_IMPLAUSIBLE") if attack == "spoof" else (
+        "SECOND_SOURCE",)
+    assert f["cause"] in causes and f["state"] == "RUNNING", f
     assert 0 <= k_fault - k_attack <= WITHIN[mode], (k_attack, f)
     assert rej.get("SECOND_SOURCE", 0) >= 1, rej
     assert before.sum() > 50  # the attack came well after the start
