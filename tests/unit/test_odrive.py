@@ -224,3 +224,22 @@ def test_mapping_validation():
         make_controller("odrive", [64])
     with pytest.raises(ValueError):
         make_controller("smcd", [1], [GEARED])
+
+
+def test_rtr_answers_are_budgeted_streaming_is_not():
+    """No CRC, counter or cycle in CANSimple: with RTRs, more estimates than requests is a
+    second sender; a late one still fits. Streaming has nothing to count against."""
+    rtr = make_controller("odrive", [1, 2], feedback="rtr")
+    drive = make_drive("odrive", [1, 2])
+    est = drive.encode_feedback(0, 0.5, 0.0)
+    rtr.trigger_frames(1)
+    rtr.decode(est)
+    with pytest.raises(DecodeError) as err:
+        rtr.decode(est)  # a replay, a duplicate or a spoof: one more than asked for
+    assert err.value.reason == RejectReason.SECOND_SOURCE
+    rtr.trigger_frames(2)  # joint 1 never answered request 1: it may answer twice now
+    rtr.decode(drive.encode_feedback(1, 0.5, 0.0))
+    rtr.decode(drive.encode_feedback(1, 0.5, 0.0))
+    stream = make_controller("odrive", [1, 2])
+    for _ in range(5):
+        assert stream.decode(est).position == pytest.approx(0.5)
