@@ -43,6 +43,8 @@ class Fault(IntEnum):
     ARMING_TIMEOUT = 15  # drives did not reach ENABLED within arming_timeout_s
     ENCODE = 16  # a torque could not be encoded (outside the frame's range)
     CYCLE_ERROR = 17  # an unexpected exception in a control cycle (logged with traceback)
+    SECOND_SOURCE = 18  # more feedback frames from one node than the cycle asked for
+    FEEDBACK_IMPLAUSIBLE = 19  # position change against velocity / velocity limit
 
 
 FAULT_TEXT: dict[Fault, str] = {
@@ -64,4 +66,7 @@ FAULT_TEXT: dict[Fault, str] = {
     Fault.ARMING_TIMEOUT: "drives did not report enabled within the arming timeout",
     Fault.ENCODE: "a torque command could not be encoded",
     Fault.CYCLE_ERROR: "an unexpected error in the control cycle (see the log)",
+    Fault.SECOND_SOURCE: "a second sender on a drive's feedback id (more frames than asked for)",
+    Fault.FEEDBACK_IMPLAUSIBLE: "a joint's position change disagrees with its velocity or the "
+    "velocity limit",
 }
