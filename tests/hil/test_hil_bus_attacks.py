@@ -112,7 +112,7 @@ def test_rogue_on_the_bus_latches_second_source_before_the_arm_strays(tmp_path, 
     # 0.3 rad jump before the law sees it; otherwise, and for the others: the second source
     causes = ("SECOND_SOURCE", "FEEDBACK_IMPLAUSIBLE") if attack == "spoof" else (
         "SECOND_SOURCE",)
-    assert f["cause"] in causes and f["state"] == "RUNNING", f
+    assert f["cause"] in causes and (f["state"], f["from"]) == ("FAULT", "RUNNING"), f
     assert 0 <= k_fault - k_attack <= WITHIN[mode], (k_attack, f)
     assert rej.get("SECOND_SOURCE", 0) >= 1, rej
     assert before.sum() > 50  # the attack came well after the start
