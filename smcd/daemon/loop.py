@@ -1,9 +1,11 @@
 """The daemon: a fixed-rate (or lockstep) cycle around `Controller2`, its state machine,
 watchdogs, arming, live moves, heartbeat, sd_notify and the control socket.
 
-Threads: the loop (the caller's thread, normally the main thread), the bus receiver (decodes
-feedback into per-joint slots), the control socket server and the recorder. Only the loop
-changes state; the others set flags or queue requests it picks up between cycles.
+Threads: the loop (the caller's thread, normally the main thread), which in receive mode
+`loop` (the default) also reads and decodes the bus while it waits; in receive mode `thread`
+a bus receiver thread does that instead. Beside them: one thread per control-socket
+connection (a `move` is planned there) and the recorder's writer. Only the loop changes
+state; the others set flags or queue requests it picks up between cycles.
 """
 
 from __future__ import annotations
@@ -82,7 +84,8 @@ class Daemon:
             from ..recorder import EpochClock
 
             self._epoch = EpochClock()
-        # per-joint feedback slots (written by the receiver thread)
+        # per-joint feedback slots (written where frames are decoded: the loop, or the
+        # receiver thread in receive mode `thread`)
         n = self.n
         self._fb: list[JointState | None] = [None] * n
         self._fb_t = [0] * n  # monotonic ns of the newest valid sample
@@ -124,7 +127,6 @@ class Daemon:
         self._plan_gate = threading.Event()
         self._steps: list[Any] = []
         self._step_started = 0
-        self._step_seen: list[int] = []
         self._step_timeout_ns = 0
         self._arming_deadline = 0
         self._blend_pending = False
@@ -617,7 +619,7 @@ class Daemon:
                 return Fault.DRIVE_FAULT, f"{name}: fault bit in feedback status"
         return None
 
-    # -- receive (receiver thread) ---------------------------------------------------------
+    # -- receive (decoding: the loop, or the receiver thread) ------------------------------
     def _consistent(self, *fbs: JointState) -> tuple[Fault, str] | None:
         """Plausibility across cycles: each joint's position change since the sample used
         last against the velocity limit and the reported velocities (trapezoid), over the
@@ -745,19 +747,18 @@ class Daemon:
     def _disable(self, wait_s: float) -> None:
         """Send the profile's disable sequence; optionally wait for DISABLED (bounded)."""
         for step in self.profile.disable_sequence():
-            seen = list(self._drive_seen)
             for f in step.frames:
                 self.bus.send(f)
             if wait_s > 0 and step.await_state is not None:
                 end = time.monotonic() + wait_s
-                while time.monotonic() < end and not self._step_done(step.await_state, seen):
+                while time.monotonic() < end and not self._step_done(step.await_state):
                     if self._pumping:
                         self._pump(time.monotonic_ns() + 2_000_000)
                     else:
                         time.sleep(0.002)
 
     # -- arming ----------------------------------------------------------------------------
-    def _step_done(self, state: DriveState, seen: list[int]) -> bool:
+    def _step_done(self, state: DriveState) -> bool:
         # drive states are forgotten (None) whenever a sequence starts from a new situation
         # (start-up, reset, disarm), so a state seen now was reported for this sequence
         return all(self._drive_state[j] == state for j in range(self.n))
@@ -769,7 +770,6 @@ class Daemon:
 
     def _send_step(self) -> None:
         step = self._steps[0]
-        self._step_seen = list(self._drive_seen)
         for f in step.frames:
             self.bus.send(f)
         self._step_started = time.monotonic_ns()
@@ -786,7 +786,7 @@ class Daemon:
                 self._notify_ready("drives present; disarmed, waiting for arm")
             return
         step = self._steps[0]
-        if step.await_state is None or self._step_done(step.await_state, self._step_seen):
+        if step.await_state is None or self._step_done(step.await_state):
             self._steps.pop(0)
             if self._steps:
                 self._send_step()

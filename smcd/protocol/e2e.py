@@ -53,11 +53,7 @@ def data_id_seed(data_id: int) -> int:
 
 def e2e_crc(seed: int, payload_without_crc: bytes | bytearray | memoryview) -> int:
     """E2E CRC of a payload (without its CRC byte), starting from a `data_id_seed`."""
-    table = CRC8_TABLE
-    state = seed
-    for byte in payload_without_crc:
-        state = table[state ^ byte]
-    return state ^ CRC8_XOROUT
+    return crc8_update(seed, payload_without_crc) ^ CRC8_XOROUT
 
 
 class CounterChecker:

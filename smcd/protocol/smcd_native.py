@@ -33,7 +33,18 @@ from enum import IntEnum, IntFlag
 from typing import ClassVar
 
 from . import smcd_layout as L
-from .e2e import CRC8_TABLE, CRC8_XOROUT, AnswerBudget, CounterChecker, crc8_update, data_id_seed
+
+# The hot paths (feedback decode, torque encode and decode) unroll e2e_crc over their fixed
+# lengths with CRC8_TABLE; the protocol tests check every frame against e2e_crc itself.
+from .e2e import (
+    CRC8_TABLE,
+    CRC8_XOROUT,
+    AnswerBudget,
+    CounterChecker,
+    crc8_update,
+    data_id_seed,
+    e2e_crc,
+)
 from .errors import DecodeError, EncodeError, RejectReason
 from .frame import Frame, FrameShape
 from .profile import (
@@ -95,20 +106,13 @@ class ControllerState(IntEnum):
 
 
 _BYTE = tuple(bytes((i,)) for i in range(256))
+# the layout's bit fields as module constants for the hot paths
+_CTR, _ENABLE, _MODE, _MODE_MASK = L.COUNTER_SHIFT, L.FLAG_ENABLE, L.MODE_SHIFT, L.MODE_MASK
 _TORQUE_HEAD = struct.Struct("<hB")
 _FEEDBACK_HEAD = struct.Struct("<ihB")
 
 # receive-table kinds
 _K_FEEDBACK, _K_STATUS, _K_SYNC, _K_TORQUE, _K_REQUEST, _K_CSTATUS, _K_UNHANDLED = range(7)
-
-
-def _crc(seed: int, data: bytes, n: int) -> int:
-    """E2E CRC over data[:n] from a data-id seed (general path)."""
-    t = CRC8_TABLE
-    s = seed
-    for i in range(n):
-        s = t[s ^ data[i]]
-    return s ^ CRC8_XOROUT
 
 
 def feedback_seed(id_seed: int, cycle: int) -> int:
@@ -118,7 +122,7 @@ def feedback_seed(id_seed: int, cycle: int) -> int:
 
 def feedback_crc(arbitration_id: int, cycle: int, head: bytes) -> int:
     """The CRC byte of a feedback frame (`head`: its bytes 0..6) answering SYNC(`cycle`)."""
-    return _crc(feedback_seed(data_id_seed(arbitration_id), cycle), head, 7)
+    return e2e_crc(feedback_seed(data_id_seed(arbitration_id), cycle), head[:7])
 
 
 def _check_raw(raw: int, lo: int, hi: int, what: str, value: float, unit: str) -> None:
@@ -263,10 +267,10 @@ class SmcdController(_Native):
             cycle = self._cycle
             if s ^ CRC8_XOROUT != d[7]:
                 cycle = self._prev_cycle  # a late answer? (else CRC_MISMATCH)
-                if _crc(feedback_seed(self._fb_seeds[joint], cycle), d, 7) != d[7]:
+                if e2e_crc(feedback_seed(self._fb_seeds[joint], cycle), d[:7]) != d[7]:
                     raise _reject(RejectReason.CRC_MISMATCH, frame, joint)
             pos, vel, sc, _ = L.FEEDBACK.unpack(d)
-            counter = sc >> 4
+            counter = sc >> _CTR
             reason = self._checkers[joint].check(counter)
             if reason is not None:
                 raise _reject(reason, frame, joint, f"counter {counter}")
@@ -275,7 +279,7 @@ class SmcdController(_Native):
         if kind == _K_STATUS:
             if len(d) != L.DRIVE_STATUS.size:
                 raise _reject(RejectReason.WRONG_DLC, frame, joint)
-            if _crc(seed, d, 4) != d[4]:
+            if e2e_crc(seed, d[:4]) != d[4]:
                 raise _reject(RejectReason.CRC_MISMATCH, frame, joint)
             faults, state, ctr, _ = L.DRIVE_STATUS.unpack(d)
             if state > DriveState.BUSY or ctr > L.NIBBLE:
@@ -309,7 +313,7 @@ class SmcdController(_Native):
             raise EncodeError(f"torque mode {mode!r} is not a TorqueMode")
         c = self._tq_counter[joint]
         self._tq_counter[joint] = (c + 1) & 15
-        head = _TORQUE_HEAD.pack(raw, (1 if enable else 0) | (mode << 1) | (c << 4))
+        head = _TORQUE_HEAD.pack(raw, (_ENABLE if enable else 0) | (mode << _MODE) | (c << _CTR))
         t = CRC8_TABLE
         s = t[t[t[self._tq_seeds[joint] ^ head[0]] ^ head[1]] ^ head[2]]
         return Frame(self._tq_ids[joint], head + _BYTE[s ^ CRC8_XOROUT])
@@ -324,7 +328,7 @@ class SmcdController(_Native):
         cycle &= _CYCLE_MASK  # the cycle counter wraps by definition
         self._begin_cycle(cycle)
         head = cycle.to_bytes(4, "little")
-        return (Frame(L.ID_SYNC, head + _BYTE[_crc(self._sync_seed, head, 4)]),)
+        return (Frame(L.ID_SYNC, head + _BYTE[e2e_crc(self._sync_seed, head[:4])]),)
 
     def retry_frames(self, cycle: int) -> tuple[Frame, ...]:
         """Ask every drive to answer `cycle` again (lockstep: a lost answer)."""
@@ -338,7 +342,7 @@ class SmcdController(_Native):
         c = self._hb_counter
         self._hb_counter = (c + 1) & 15
         head = L.CONTROLLER_STATUS.pack(state, fault_code, c, 0)[:-1]
-        return Frame(L.ID_CONTROLLER_STATUS, head + _BYTE[_crc(self._hb_seed, head, 4)])
+        return Frame(L.ID_CONTROLLER_STATUS, head + _BYTE[e2e_crc(self._hb_seed, head[:4])])
 
     def request_frame(self, request: Request, joints: Sequence[int] | None = None) -> Frame:
         """Arm / disarm / fault-reset the given joints (all when None)."""
@@ -353,7 +357,7 @@ class SmcdController(_Native):
         c = self._req_counter
         self._req_counter = (c + 1) & 15
         head = L.REQUEST.pack(int(request), mask, c, 0)[:-1]
-        return Frame(L.ID_REQUEST, head + _BYTE[_crc(self._req_seed, head, 4)])
+        return Frame(L.ID_REQUEST, head + _BYTE[e2e_crc(self._req_seed, head[:4])])
 
     def enable_sequence(self) -> tuple[SequenceStep, ...]:
         return (SequenceStep((self.request_frame(Request.ARM),), DriveState.ENABLED),)
@@ -411,18 +415,18 @@ class SmcdDrive(_Native):
             raw, fc, _ = L.TORQUE.unpack(d)
             if fc & L.FLAG_RESERVED:
                 raise _reject(RejectReason.OUT_OF_RANGE, frame, joint, "reserved flag bit set")
-            mode = (fc >> 1) & 3
+            mode = (fc >> _MODE) & _MODE_MASK
             if mode > TorqueMode.DAMPING:
                 raise _reject(RejectReason.OUT_OF_RANGE, frame, joint, f"mode {mode}")
-            counter = fc >> 4
+            counter = fc >> _CTR
             reason = self._checkers[joint].check(counter)
             if reason is not None:
                 raise _reject(reason, frame, joint, f"counter {counter}")
-            return TorqueCommand(joint, raw * TORQUE_SCALE, bool(fc & 1), mode, counter)
+            return TorqueCommand(joint, raw * TORQUE_SCALE, bool(fc & _ENABLE), mode, counter)
         if kind == _K_SYNC:
             if n != L.SYNC.size:
                 raise _reject(RejectReason.WRONG_DLC, frame)
-            if _crc(seed, d, 4) != d[4]:
+            if e2e_crc(seed, d[:4]) != d[4]:
                 raise _reject(RejectReason.CRC_MISMATCH, frame)
             cycle = L.SYNC.unpack(d)[0]
             self.cycle = cycle
@@ -430,7 +434,7 @@ class SmcdDrive(_Native):
         if kind == _K_REQUEST:
             if n != L.REQUEST.size:
                 raise _reject(RejectReason.WRONG_DLC, frame)
-            if _crc(seed, d, 4) != d[4]:
+            if e2e_crc(seed, d[:4]) != d[4]:
                 raise _reject(RejectReason.CRC_MISMATCH, frame)
             req, mask, ctr, _ = L.REQUEST.unpack(d)
             if not Request.ARM <= req <= Request.FAULT_RESET or ctr > L.NIBBLE:
@@ -440,7 +444,7 @@ class SmcdDrive(_Native):
         if kind == _K_CSTATUS:
             if n != L.CONTROLLER_STATUS.size:
                 raise _reject(RejectReason.WRONG_DLC, frame)
-            if _crc(seed, d, 4) != d[4]:
+            if e2e_crc(seed, d[:4]) != d[4]:
                 raise _reject(RejectReason.CRC_MISMATCH, frame)
             state, fault, ctr, _ = L.CONTROLLER_STATUS.unpack(d)
             if ctr > L.NIBBLE:
@@ -462,9 +466,9 @@ class SmcdDrive(_Native):
             raise EncodeError(f"status bits {status!r} are outside 0..15")
         c = self._fb_counter[joint]
         self._fb_counter[joint] = (c + 1) & 15
-        head = _FEEDBACK_HEAD.pack(pos, vel, status | (c << 4))
+        head = _FEEDBACK_HEAD.pack(pos, vel, status | (c << _CTR))
         seed = feedback_seed(self._fb_seeds[joint], self.cycle if cycle is None else cycle)
-        return Frame(self._fb_ids[joint], head + _BYTE[_crc(seed, head, 7)])
+        return Frame(self._fb_ids[joint], head + _BYTE[e2e_crc(seed, head[:7])])
 
     def encode_status(self, joint: int, state: DriveState, fault_bits: int = 0) -> Frame:
         self._joint(joint)
@@ -475,4 +479,4 @@ class SmcdDrive(_Native):
         c = self._st_counter[joint]
         self._st_counter[joint] = (c + 1) & 15
         head = L.DRIVE_STATUS.pack(fault_bits, int(state), c, 0)[:-1]
-        return Frame(self._st_ids[joint], head + _BYTE[_crc(self._st_seeds[joint], head, 4)])
+        return Frame(self._st_ids[joint], head + _BYTE[e2e_crc(self._st_seeds[joint], head[:4])])
