@@ -33,6 +33,7 @@ paper-docs: $(STAMP)
 
 lint: $(STAMP)
 	$(PY) -m ruff check smcd tests benchmarks
+	$(PY) -m mypy
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .hypothesis

@@ -110,7 +110,7 @@ def _convert(tp: Any, v: Any, path: str, meta: Mapping[str, Any]) -> Any:
             return None
         inner = [a for a in args if a is not type(None)]
         return _convert(inner[0], v, path, meta)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return _build(tp, v, path)
     if origin is tuple:
         if not isinstance(v, (list, tuple)):

@@ -299,7 +299,7 @@ class Emulator:
         d.last_cmd_t, d.last_cmd_wall = self.plant.t, now
         if d.state == DriveState.FAULT:
             return
-        d.cmd, d.enable, d.mode = msg.torque, msg.enable, msg.mode
+        d.cmd, d.enable, d.mode = msg.torque, msg.enable, TorqueMode(msg.mode)
         if self.stream and self.lockstep and self.running:
             self._round.add(msg.joint)
             if len(self._round) == self.n:
@@ -474,9 +474,10 @@ class Emulator:
                                                self.profile.cycle)
             self._last_ctr[j] = native_counter(frame)
         else:  # no counter on the wire: a repeat resends the last frame, a skip loses one
-            if rep is not None and self._last_fb[j] is not None:
+            last = self._last_fb[j]
+            if rep is not None and last is not None:
                 F.count(rep, t, f"joint {j + 1} feedback repeated")
-                frame = self._last_fb[j]
+                frame = last
             elif skip is not None:
                 F.count(skip, t, f"joint {j + 1} feedback skipped")
                 self._last_fb[j] = frame
@@ -492,7 +493,7 @@ class Emulator:
     def _timed_faults(self) -> None:
         t = self.plant.t
         for s in self._timed_specs:
-            if t >= s.at and s not in self._timed_done:
+            if t >= s.at and s not in self._timed_done and s.joint is not None:
                 self._timed_done.add(s)
                 self.faults.count(s, t)
                 if s.kind == "drive-fault":
