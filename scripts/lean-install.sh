@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The daemon's own install stays small: `pip install .` in a fresh virtualenv pulls
-# python-can, numpy, pyyaml and mcap (and their dependencies) but neither matplotlib nor cma,
+# python-can, numpy, pyyaml and mcap (and their dependencies) but none of matplotlib, cma,
+# pin (Pinocchio) or mujoco,
 # and `smcd run`, `smcd emulate`, `smcd record` (through a short `smcd demo`) and
 # `smcd sim --json` work there; a command that needs an extra says which, exit 2.
 set -euo pipefail
@@ -12,12 +13,12 @@ python3 -m venv "$work/venv"
 "$work/venv/bin/python" -m pip install -q .
 smcd="$work/venv/bin/smcd"
 installed=$("$work/venv/bin/python" -m pip list --format=freeze)
-for pkg in matplotlib cma; do
+for pkg in matplotlib cma pin mujoco; do
   if grep -qi "^$pkg==" <<<"$installed"; then
     echo "lean install: $pkg was installed" >&2; exit 1
   fi
 done
-echo "lean install: $(wc -l <<<"$installed") packages, no matplotlib, no cma"
+echo "lean install: $(wc -l <<<"$installed") packages, no matplotlib, cma, pin or mujoco"
 (cd "$work" && "$smcd" sim --json --duration 2.5 >sim.json)
 echo "lean install: smcd sim --json ok"
 (cd "$work" && "$smcd" demo --duration 1 --out demo >demo.txt 2>demo.err) || {

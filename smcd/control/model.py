@@ -31,6 +31,9 @@ class ArmParams:
     lce: float = field(default=1.0, metadata=spec(0.0, doc="joint 2 to centre of mass 2 [m]"))
     Ie: float = field(default=2.0 / 5.0, metadata=spec(0.0, doc="inertia of link 2 [kg m^2]"))
     g: float = field(default=9.8, metadata=spec(0.0, None, lo_open=False, doc="gravity [m/s^2]"))
+    gravity: str = field(default="paper", metadata=spec(choices=("paper", "physical"), doc=(
+        "G(q) as the paper prints it (e1 = m1 l1 lc1 - I1 - m1 l1^2, not physical) or of two "
+        "rigid links (e1 = m1 l1 lc1 - I1 - m1 lc1^2, what a URDF gives)")))
 
     @property
     def me(self) -> float:
@@ -40,7 +43,12 @@ class ArmParams:
 
 @dataclass(frozen=True, slots=True)
 class ArmModel:
-    """Lumped coefficients a, b, e, e1, e2 of eqs (2)-(4), derived once from `ArmParams`."""
+    """Lumped coefficients a, b, e, e1, e2 of eqs (2)-(4), derived once from `ArmParams`.
+
+    G1 = (a - b + e1) e2 cos q1 + e e2 cos(q1 + q2). With the paper's e1, a - b + e1 =
+    m1 lc1^2 + me l1^2 + m1 l1 lc1 - m1 l1^2, so link 1's own weight acts with the lever
+    lc1 (lc1 + l1) / l1 - l1 instead of lc1 (-0.25 m instead of 0.5 m for the paper's arm);
+    `gravity: physical` uses e1 = m1 l1 lc1 - I1 - m1 lc1^2, giving (m1 lc1 + me l1) l1."""
 
     a: float
     b: float
@@ -60,7 +68,7 @@ class ArmModel:
             a=p.I1 + p.m1 * p.lc1**2 + p.Ie + p.me * p.lce**2 + p.me * p.l1**2,
             b=p.Ie + p.me * p.lce**2,
             e=p.me * p.l1 * p.lce,
-            e1=p.m1 * p.l1 * p.lc1 - p.I1 - p.m1 * p.l1**2,
+            e1=p.m1 * p.l1 * p.lc1 - p.I1 - p.m1 * (p.l1 if p.gravity == "paper" else p.lc1)**2,
             e2=p.g / p.l1,
         )
 
