@@ -26,9 +26,11 @@ def _mujoco():
     return require("mujoco", "mujoco", "the MuJoCo plant")
 
 
-def load_model(path: str | Path, payload: Payload | None = None):
+def load_model(path: str | Path, payload: Payload | None = None,
+               gravity: Sequence[float] | None = None):
     """Compile `path` (MJCF or URDF) to an `MjModel`, with `payload` as a body fixed to its
-    link (explicit inertial: mass, centre of mass, full inertia about it)."""
+    link (explicit inertial: mass, centre of mass, full inertia about it) and `gravity` over
+    the file's (a URDF has none: MuJoCo's default is 9.81 m/s^2 along -z)."""
     mj = _mujoco()
     path = Path(path)
     if not path.is_file():
@@ -49,9 +51,12 @@ def load_model(path: str | Path, payload: Payload | None = None):
                 body.fullinertia = inertia
             else:
                 body.inertia = np.full(3, 1e-12)  # a point mass; MuJoCo needs some inertia
-        return spec.compile()
+        model = spec.compile()
     except ValueError as err:
         raise ConfigError("plant.model", f"cannot load {path}: {err}") from err
+    if gravity is not None:
+        model.opt.gravity[:] = np.asarray(gravity, dtype=float)
+    return model
 
 
 class MujocoPlant:
@@ -61,13 +66,13 @@ class MujocoPlant:
                  joints: Sequence[str] | None = None, disturbance: TorqueFn | None = None,
                  damping: Sequence[float] | None = None,
                  frictionloss: Sequence[float] | None = None,
-                 payload: Payload | None = None, substep: float = 1e-4,
-                 t0: float = 0.0) -> None:
+                 payload: Payload | None = None, gravity: Sequence[float] | None = None,
+                 substep: float = 1e-4, t0: float = 0.0) -> None:
         if substep <= 0.0:
             raise ValueError("substep must be > 0")
         mj = _mujoco()
         self._mj = mj
-        self.model = load_model(path, payload)
+        self.model = load_model(path, payload, gravity)
         self.data = mj.MjData(self.model)
         m = self.model
         hinge = (int(mj.mjtJoint.mjJNT_HINGE), int(mj.mjtJoint.mjJNT_SLIDE))

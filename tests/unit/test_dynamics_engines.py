@@ -134,6 +134,19 @@ def test_payload_on_link2_is_a_heavier_load(q, dq, tau):
     assert np.abs(closed.M(q) - TWO[0].M(q)).max() > 0.4
 
 
+@pytest.mark.parametrize("urdf, mjcf, g", [("paper-2link.urdf", "paper-2link.xml", 9.8),
+                                           ("ur5e.urdf", "ur5e.xml", 9.81)])
+def test_mujoco_loads_the_urdf_as_the_same_arm_as_the_mjcf(urdf, mjcf, g):
+    # the plant takes either file; a URDF carries no gravity, so it is given
+    from_urdf = MujocoDynamics(load_model(MODELS / urdf, gravity=(0.0, 0.0, -g)))
+    from_mjcf = MujocoDynamics(load_model(MODELS / mjcf))
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        q, dq, tau = rng.uniform(-3, 3, (3, from_mjcf.n))
+        d = differences((from_mjcf, from_urdf), q, dq, tau)
+        assert d["M"] <= M_TOL and d["h"] <= H_TOL and d["ddq"] <= ACC_TOL, d
+
+
 def test_joint_order_follows_the_names():
     closed = TWO[0]
     rev = UrdfDynamics(MODELS / "paper-2link.urdf", ("joint2", "joint1"), gravity=(0, 0, -9.8))
