@@ -111,6 +111,11 @@ class MujocoPlant:
         self.p = np.zeros(self.n)  # disturbance at the last step's start (truth)
 
     @property
+    def state(self) -> np.ndarray:
+        """(q, q') of the joints, as `Plant2.state` is (q1, q2, q1', q2')."""
+        return np.concatenate((self.q, self.dq))
+
+    @property
     def q(self) -> np.ndarray:
         return self.data.qpos[self._qadr].copy()
 

@@ -176,7 +176,7 @@ def test_mujoco_plant_matches_the_closed_form_plant_over_one_second():
     for _ in range(1000):
         mj.advance(tau, 1e-3)
         ref.advance(tau, 1e-3)
-        worst = max(worst, float(np.abs(np.r_[mj.q, mj.dq] - np.array(ref.state)).max()))
+        worst = max(worst, float(np.abs(mj.state - np.array(ref.state)).max()))
     assert mj.t == pytest.approx(1.0) and ref.t == pytest.approx(1.0)
     assert worst <= 1e-9
     # the arm moved: the comparison is not of two resting arms
