@@ -93,11 +93,10 @@ class MujocoPlant:
         for key, values, target in (("damping", damping, m.dof_damping),
                                     ("frictionloss", frictionloss, m.dof_frictionloss)):
             if values is not None:
-                values = np.asarray(values, dtype=float)
-                if values.shape != (self.n,):
-                    raise ConfigError(f"plant.{key}", f"needs {self.n} entries, got "
-                                      f"{values.size}")
-                target[self._vadr] = values
+                v = np.asarray(values, dtype=float)
+                if v.shape != (self.n,):
+                    raise ConfigError(f"plant.{key}", f"needs {self.n} entries, got {v.size}")
+                target[self._vadr] = v
         self.data.qpos[self._qadr] = np.asarray(q, dtype=float)
         self.data.qvel[self._vadr] = np.asarray(dq, dtype=float)
         mj.mj_forward(m, self.data)
@@ -130,9 +129,9 @@ class MujocoPlant:
         if h != self._h:
             self.t0, self.n_sub, self._h = self.t, 0, h
             self.model.opt.timestep = h
-        tau = np.asarray(tau, dtype=float)
-        if tau.shape != (self.n,):
-            raise ValueError(f"tau needs {self.n} entries, got {tau.size}")
+        t_arr = np.asarray(tau, dtype=float)
+        if t_arr.shape != (self.n,):
+            raise ValueError(f"tau needs {self.n} entries, got {t_arr.size}")
         mj, m, d = self._mj, self.model, self.data
         dist = self.disturbance
         applied = d.qfrc_applied
@@ -141,9 +140,9 @@ class MujocoPlant:
                 p = np.asarray(dist(self.t0 + (self.n_sub + i) * h), dtype=float)
                 if i == 0:
                     self.p = p
-                applied[self._vadr] = tau + p
+                applied[self._vadr] = t_arr + p
             elif i == 0:
-                applied[self._vadr] = tau
+                applied[self._vadr] = t_arr
             mj.mj_step(m, d)
         self.n_sub += n
         self.t = self.t0 + self.n_sub * h
