@@ -10,6 +10,7 @@ from ..control.estimator import ESTIMATORS
 from ..control.law import LawSpec
 from ..control.model import ArmParams
 from ..control.plant import Friction
+from ..protocol.registry import PROFILES
 from .schema_daemon import DaemonCfg, RecordingCfg
 from .schema_emulator import EmulatorCfg
 from .schema_tune import TuneCfg
@@ -117,8 +118,10 @@ class ControllerCfg:
 class JointBusCfg:
     """One joint's drive on the bus."""
 
-    node_id: int = field(default=1, metadata=spec(0, 63, lo_open=False, hi_open=False,
-                                                  doc="drive node id (native: 0..15)"))
+    node_id: int = field(default=1, metadata=spec(
+        0, max(p.max_node_id for p in PROFILES.values()), lo_open=False, hi_open=False,
+        doc="drive node id (the profile's own range: " + ", ".join(
+            f"{name} 0..{p.max_node_id}" for name, p in PROFILES.items()) + ")"))
     gear_ratio: float = field(default=1.0, metadata=spec(0.0, doc="motor turns per joint turn"
                                                          " (ODrive)"))
     direction: int = field(default=1, metadata=spec(-1, 1, lo_open=False, hi_open=False,

@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
+from . import smcd_layout
+from .odrive import MAX_NODE_ID as ODRIVE_MAX_NODE_ID
 from .odrive import OdriveController, OdriveDrive
 from .profile import ControllerProfile, DriveProfile, JointMapping
 from .smcd_native import SmcdController, SmcdDrive
@@ -18,8 +20,8 @@ class ProfileEntry(NamedTuple):
 
 
 PROFILES: Mapping[str, ProfileEntry] = {
-    "smcd": ProfileEntry(SmcdController, SmcdDrive, False, 15),
-    "odrive": ProfileEntry(OdriveController, OdriveDrive, True, 0x3F),
+    "smcd": ProfileEntry(SmcdController, SmcdDrive, False, smcd_layout.NODE_MASK),
+    "odrive": ProfileEntry(OdriveController, OdriveDrive, True, ODRIVE_MAX_NODE_ID),
 }
 
 
