@@ -28,7 +28,11 @@ PERIOD = 0.01
 SLOW = {
     "controller": {"period": PERIOD},
     "plant": {"substep": 1.0e-3},
-    "daemon": {"lockstep_wait_s": 2.0, "drives_timeout_s": 120.0, "stop_timeout_s": 0.9},
+    # the lockstep retry is a wall-clock backstop too (it feeds the drives' wall-clock
+    # watchdog, off here): at its 10 ms default a VM round trip outlasts it, and every
+    # retried SYNC brings a second, stale answer
+    "daemon": {"lockstep_wait_s": 2.0, "lockstep_retry_s": 1.0, "drives_timeout_s": 120.0,
+               "stop_timeout_s": 0.9},
     "emulator": {"wall_watchdog_ms": 0.0, "status_hz": 2.0},
 }
 TIMEOUT = 240.0  # the whole scenario, wall clock, in the VM
