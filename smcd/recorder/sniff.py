@@ -23,6 +23,7 @@ from ..protocol import (
     Frame,
     JointState,
     RejectReason,
+    Sync,
     TorqueCommand,
 )
 from . import schemas as sc
@@ -113,6 +114,11 @@ class Sniffer:
             self._drive_status(value, self._t_ns(timestamp))
         elif isinstance(value, TorqueCommand) and 0 <= value.joint < len(self._eff):
             self._eff[value.joint] = value.torque if value.enable else 0.0
+        elif isinstance(value, Sync):
+            # the controller on the bus started this cycle: a native feedback frame is bound
+            # to the SYNC it answers, so the listening controller role follows the same
+            # triggers (the frames it would build are not sent)
+            self.controller.trigger_frames(value.cycle)
 
     def _reject(self, reason: RejectReason) -> None:
         self.rejected[reason.name] = self.rejected.get(reason.name, 0) + 1

@@ -60,6 +60,11 @@ def test_lockstep_demo_equals_sim(sim, tmp_path):
     # the independent recorder saw every torque command the daemon sent
     assert r["bus_recording"]["complete"]
     assert r["bus_recording"]["torque_frames"] >= 2 * loop["cycles"]
+    # ... and decoded every cycle's feedback (bound to the SYNC it answers) into joint states
+    from smcd.recorder import read_recording
+
+    bus = read_recording(out / "bus.mcap")
+    assert bus.joint_states is not None and len(bus.joint_states.t_ns) >= loop["cycles"]
     for f in ("daemon.mcap", "bus.mcap", "metrics.json", "truth.npz", "report/report.md",
               "report/tracking.png", "report/joint_states.png"):
         assert (out / f).is_file(), f
