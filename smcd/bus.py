@@ -122,6 +122,14 @@ class CanBus:
         for i in arbitration_ids:
             self._handlers.setdefault(i, []).append(handler)
 
+    def unsubscribe(self, handler: Handler) -> None:
+        """Stop calling `handler` (for every id it was subscribed to)."""
+        if handler in self._any:
+            self._any.remove(handler)
+        for hs in self._handlers.values():
+            while handler in hs:
+                hs.remove(handler)
+
     def notify(self, msg: can.Message) -> None:
         """Dispatch one received message (public: tests and replay feed it directly)."""
         self.rx += 1

@@ -21,6 +21,7 @@ def check(cfg: Config, *, bus: bool = True) -> None:
     n = _shape(cfg)
     _daemon(cfg, n)
     _emulator(cfg, n)
+    _profile_extra(cfg)
     _torque_encodable(cfg)
     _observe(cfg)
     if bus:
@@ -128,6 +129,21 @@ def _observe(cfg: Config) -> None:
     check_listen(cfg.live, "live", "the live view", "foxglove", "live")
     check_listen(cfg.metrics, "metrics", "the metrics endpoint", "prometheus_client",
                  "metrics")
+
+
+def _profile_extra(cfg: Config) -> None:
+    """A profile whose drives need a library beyond the codec (CiA 402: canopen)."""
+    import importlib.util
+
+    from ..protocol import PROFILES
+
+    extra = PROFILES[cfg.bus.profile].extra
+    if extra is not None and importlib.util.find_spec(extra[1]) is None:
+        raise ConfigError("bus.profile", f"profile {cfg.bus.profile} needs the '{extra[0]}' "
+                          f"extra: pip install 'smcd[{extra[0]}]'")
+    problems = PROFILES[cfg.bus.profile].problems
+    for key, why in problems(cfg) if problems is not None else ():
+        raise ConfigError(key, why)
 
 
 def _torque_encodable(cfg: Config) -> None:

@@ -148,6 +148,31 @@ def drive_behaviour(cfg: Config, drive=None):
     return make_behaviour(cfg.bus.profile, drive if drive is not None else drive_profile(cfg))
 
 
+def _plugin(ref: str | None):
+    """A registry reference "module:callable", imported now (it may need an extra)."""
+    if ref is None:
+        return None
+    import importlib
+
+    module, _, name = ref.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def profile_startup(cfg: Config):
+    """The configured profile's start-up, `startup(cfg, bus, controller)`, or None."""
+    from ..protocol.registry import PROFILES
+
+    return _plugin(PROFILES[cfg.bus.profile].startup)
+
+
+def drive_stack(cfg: Config):
+    """The configured profile's emulated drive stack class (in place of its frame codec in
+    the emulator), or None."""
+    from ..protocol.registry import PROFILES
+
+    return _plugin(PROFILES[cfg.bus.profile].stack)
+
+
 def bus_load(cfg: Config):
     """Bus load of one control cycle at the configured rate (stuff bits included)."""
     from ..protocol import profile_load

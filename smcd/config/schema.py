@@ -189,7 +189,7 @@ class JointBusCfg:
         doc="drive node id (the profile's own range: " + ", ".join(
             f"{name} 0..{p.max_node_id}" for name, p in PROFILES.items()) + ")"))
     gear_ratio: float = field(default=1.0, metadata=spec(0.0, doc="motor turns per joint turn"
-                                                         " (ODrive, MIT)"))
+                                                         " (ODrive, MIT, CiA 402: 0x6091)"))
     direction: int = field(default=1, metadata=spec(-1, 1, lo_open=False, hi_open=False,
                                                     doc="+1 or -1: motor sense vs joint"))
     zero_offset: float = field(default=0.0, metadata=spec(doc="joint angle at motor 0 [rad]"))
@@ -228,6 +228,34 @@ class MitBusCfg:
 
 
 @dataclass(frozen=True)
+class Cia402BusCfg:
+    """CiA 402 servo drives (profile `cia402`, cyclic synchronous torque): what the daemon
+    expects of every drive and writes into it at start (docs/protocol.md, "CiA 402")."""
+
+    encoder_increments: int = field(default=65536, metadata=spec(
+        1, 0xFFFFFFFF, lo_open=False, hi_open=False,
+        doc="0x608F:1, position increments per motor revolution (checked at start)"))
+    rated_torque_mnm: int = field(default=10000, metadata=spec(
+        1, 0xFFFFFFFF, lo_open=False, hi_open=False,
+        doc="0x6076, the motor's rated torque [mN m] (torque is in per mille of it; checked "
+            "at start)"))
+    master_id: int = field(default=0x7F, metadata=spec(
+        1, 0x7F, lo_open=False, hi_open=False,
+        doc="the daemon's own node id (its heartbeat 0x700 + id, which each drive consumes)"))
+    heartbeat_ms: int = field(default=100, metadata=spec(
+        0, 0xFFFF, lo_open=False, hi_open=False,
+        doc="0x1017, each drive's heartbeat period [ms] (0: none)"))
+    consumer_ms: int = field(default=300, metadata=spec(
+        0, 0xFFFF, lo_open=False, hi_open=False,
+        doc="0x1016:1, how long a drive goes without the daemon's heartbeat before it faults "
+            "[ms] (0: not watched; must exceed 1 / daemon.heartbeat_hz)"))
+    torque_actual: bool = field(default=True, metadata=spec(
+        doc="map 0x6077 torque actual into TPDO2 (for the recording)"))
+    sdo_timeout_s: float = field(default=0.5, metadata=spec(
+        0.0, 10.0, hi_open=False, doc="the start-up configuration's SDO response timeout [s]"))
+
+
+@dataclass(frozen=True)
 class BusCfg:
     """The CAN bus and the drive profile spoken on it (docs/protocol.md)."""
 
@@ -253,6 +281,7 @@ class BusCfg:
     odrive_firmware: str = field(default="0.6", metadata=spec(choices=("0.5", "0.6"),
                                                               doc="ODrive firmware line"))
     mit: MitBusCfg = field(default_factory=MitBusCfg)
+    cia402: Cia402BusCfg = field(default_factory=Cia402BusCfg)
     joints: tuple[JointBusCfg, ...] = field(
         default=(JointBusCfg(node_id=1), JointBusCfg(node_id=2)),
         metadata=spec(doc="one entry per joint, in joint order"))

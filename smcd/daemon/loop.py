@@ -233,8 +233,11 @@ class Daemon:
         return self.exit_code
 
     def start(self) -> None:
-        self.rt_report = self.rt.apply()
         bus = self.bus
+        startup = factory.profile_startup(self.cfg)
+        if startup is not None:  # the profile's own start-up (CiA 402: SDO, NMT by canopen)
+            startup(self.cfg, bus, self.profile)
+        self.rt_report = self.rt.apply()
         bus.subscribe(None, self.store.on_frame)
         bus.on_bus_error = self._on_bus_error
         if self.recording is not None:

@@ -95,6 +95,9 @@ class Emulator:
         # what this profile's drive does (watchdog, faults, feedback): the registry's entry
         self.behaviour = b = factory.drive_behaviour(cfg, self.profile)
         self.n = n = self.profile.n_joints
+        # a profile whose drive needs a library beyond its codec (CiA 402 on canopen) plays
+        # its drives in a stack of its own: frames go there, not through `profile.decode`
+        stack = factory.drive_stack(cfg)
         self.sensors = SensorModel(n, e.counts_per_rev, e.velocity, e.velocity_filter_hz)
         self.watchdog = e.drive_watchdog_ms * 1e-3
         wall = e.drive_watchdog_ms if e.wall_watchdog_ms is None else e.wall_watchdog_ms
@@ -138,6 +141,9 @@ class Emulator:
         self.applied = (0.0,) * n  # torque applied during the last advance
         self._timed_specs = (*self.faults.by_kind["drive-fault"],
                              *self.faults.by_kind["stuck-encoder"])
+        self.stack = stack(self) if stack is not None else None
+        if self.stack is not None:  # its drives watch SYNC and heartbeat themselves
+            self.watchdog = self.wall_watchdog = 0.0
 
     # -- time -----------------------------------------------------------------------------
     @property
@@ -236,6 +242,12 @@ class Emulator:
         """Handle one received frame (`t`, the receive timestamp, is informational: wall
         time comes from `clock`). Answers (feedback) are sent before this returns."""
         self.stats["rx"] += 1
+        if self.stack is not None:
+            now = self.clock()
+            if not self.lockstep:
+                self._catch_up(now)
+            self.stack.on_frame(frame, now)
+            return
         try:
             msg = self.profile.decode(frame)
         except DecodeError as err:
@@ -361,6 +373,11 @@ class Emulator:
             self._set_running(now)
 
     def _fault(self, d: JointDrive, bits: int, why: str) -> None:
+        if self.stack is not None:
+            log.warning("joint %d drive fault 0x%X at plant time %.6f s (%s)", d.joint + 1,
+                        bits, self.plant.t, why)
+            self.stack.fault(d.joint, bits)
+            return
         d.state = DriveState.FAULT
         d.fault_bits |= bits
         d.cmd = 0.0
@@ -374,7 +391,12 @@ class Emulator:
         watchdog backstop (lockstep), send status at its rate and frames whose delay is up."""
         if now is None:
             now = self.clock()
-        if self.lockstep:
+        if self.stack is not None:
+            if not self.lockstep:
+                self._catch_up(now)
+                self._rate_faults(now)
+            self.stack.tick(now)
+        elif self.lockstep:
             ww = self.wall_watchdog
             if ww > 0.0:
                 for d in self.drives:
@@ -400,6 +422,8 @@ class Emulator:
     def next_deadline(self) -> float:
         """Wall time of the next thing `tick` has to do (for an endpoint's sleep)."""
         d = min(self._next_status, self._next_stream if self.stream else math.inf)
+        if self.stack is not None:
+            d = min(d, self.stack.next_deadline(), self.clock() + self.period)
         if self._pending:
             d = min(d, self._pending[0][0])
         if not self.lockstep and self.running:  # frames catch the plant up themselves

@@ -46,6 +46,7 @@ from .profile import (
     VendorCommand,
     can_filter,
     check_node_ids,
+    check_torque,
 )
 
 MAX_NODE_ID = 0xFF  # the reply names its motor in one byte
@@ -379,14 +380,7 @@ class MitController(_MitBase):
         self._joint(joint)
         if not enable:
             torque = 0.0
-        try:
-            ok = abs(torque) <= self.max_torque(joint)
-        except TypeError as err:
-            raise EncodeError(f"joint {joint}: torque {torque!r} is not a number") from err
-        if not ok:
-            raise EncodeError(
-                f"joint {joint}: torque {torque!r} N·m is outside ±{self.max_torque(joint)}"
-            )
+        check_torque(joint, torque, self.max_torque(joint))
         actuator = torque * self._k_trq[joint]
         return Frame(self.node_ids[joint], pack_command(self.ranges[joint], 0.0, 0.0, 0.0, 0.0,
                                                         actuator))

@@ -272,6 +272,18 @@ class DriveProfile(Protocol):
     def reset_counters(self) -> None: ...
 
 
+def check_torque(joint: int, torque: float, most: float) -> None:
+    """Raise `EncodeError` unless |`torque`| <= `most` (what the command field carries)."""
+    from .errors import EncodeError
+
+    try:
+        ok = abs(torque) <= most
+    except TypeError as err:
+        raise EncodeError(f"joint {joint}: torque {torque!r} is not a number") from err
+    if not ok:
+        raise EncodeError(f"joint {joint}: torque {torque!r} N·m is outside ±{most}")
+
+
 def check_node_ids(node_ids: Sequence[int], max_node: int) -> tuple[int, ...]:
     """Validate per-joint node ids: integers in 0..max_node, unique."""
     ids = tuple(node_ids)

@@ -11,6 +11,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NamedTuple
 
 from . import dbc, mit, odrive, smcd_layout, smcd_native
+from .cia402 import profile as cia402
 from .profile import ControllerProfile, DriveBehaviour, DriveProfile, JointMapping
 
 
@@ -22,6 +23,14 @@ class ProfileEntry(NamedTuple):
     behaviour: type[DriveBehaviour]  # the emulated drive's behaviour, built on its drive role
     options: Callable[[Any], dict]  # bus config section -> the roles' keyword options
     dbc: Callable[[Sequence[int]], str] | None = None  # node ids -> the profile's DBC text
+    # where a profile needs a library beyond its codec ("module:callable", imported when
+    # used, so this package stays pure): the daemon's start-up before the first cycle, the
+    # emulator's drive stack in place of the frame codec, and (extra, module) providing them
+    startup: str | None = None
+    stack: str | None = None
+    extra: tuple[str, str] | None = None
+    # a whole config -> what is wrong with it for this profile, as (key, why) pairs
+    problems: Callable[[Any], list[tuple[str, str]]] | None = None
 
 
 PROFILES: Mapping[str, ProfileEntry] = {
@@ -32,6 +41,11 @@ PROFILES: Mapping[str, ProfileEntry] = {
                            odrive.MAX_NODE_ID, odrive.OdriveBehaviour, odrive.options),
     "mit": ProfileEntry(mit.MitController, mit.MitDrive, True, mit.MAX_NODE_ID,
                         mit.MitBehaviour, mit.options),
+    "cia402": ProfileEntry(cia402.Cia402Controller, cia402.Cia402Drive, True,
+                           cia402.MAX_NODE_ID, cia402.Cia402Behaviour, cia402.options,
+                           startup="smcd.drives.cia402.startup:configure",
+                           stack="smcd.drives.cia402.stack:Cia402Stack",
+                           extra=("cia402", "canopen"), problems=cia402.problems),
 }
 
 

@@ -108,6 +108,60 @@ def run_hil(workdir: Path, *, overrides: dict | None = None, mode: str = "lockst
                read_recording(workdir / "bus.mcap") if recorder else None, cfg, notes)
 
 
+def demo_tracks_sim(workdir: Path, base: dict, duration: float) -> tuple[dict, Path]:
+    """`smcd sim` and a lockstep `smcd demo` of `base` for `duration` s: the demo has no
+    fault, runs every cycle, and each joint's RMSE after 2 s is within 2 % of the sim's.
+    Returns the demo's JSON report and its output directory."""
+    import pytest
+    import yaml
+
+    from smcd.hil import deep_merge
+
+    cfg = workdir / "demo.yaml"
+    cfg.write_text(yaml.safe_dump(deep_merge(base, {"sim": {"duration": duration}})))
+    ref = json.loads(smcd("sim", "--config", str(cfg), "--json").stdout)
+    out = workdir / "demo"
+    r = json.loads(smcd("demo", "--config", str(cfg), "--duration", str(duration), "--out",
+                        str(out), "--json").stdout)
+    assert r["faults"] == [] and r["loop"]["cycles"] == round(duration / 1e-3)
+    for hil, off in zip(r["joints"], ref["joints"]):
+        print(f"{hil['name']}: rmse after 2 s demo {hil['rmse_pos_after_2s']:.6g} rad, sim "
+              f"{off['rmse_pos_after_2s']:.6g} rad "
+              f"({hil['rmse_pos_after_2s'] / off['rmse_pos_after_2s'] - 1:+.2%})")
+        assert hil["rmse_pos_after_2s"] == pytest.approx(off["rmse_pos_after_2s"], rel=0.02)
+    return r, out
+
+
+SILENT_TIMEOUT_PERIODS = 5
+
+
+def silent_drive_run(workdir: Path, base: dict) -> tuple[Run, dict]:
+    """A lockstep run of `base` whose joint 2 falls silent at 1.0 s, with a feedback timeout of
+    SILENT_TIMEOUT_PERIODS periods and 10 zero cycles: the run and its one fault, a
+    FEEDBACK_TIMEOUT of joint 2 from RUNNING. The joint's last feedback cycle is the caller's
+    to count (profile frames); `assert_within_timeout` then checks the fault's cycle."""
+    from smcd.hil import deep_merge
+
+    cfg = deep_merge(deep_merge(base, LOCKSTEP), {"daemon": {
+        "feedback_timeout_ms": SILENT_TIMEOUT_PERIODS * 1.0, "max_bad_cycles": 100,
+        "fault_zero_cycles": 10}})
+    run = run_hil(workdir, overrides=cfg, faults=("silence:2@1.0",), duration=1.5,
+                  daemon_ok=(4,))
+    (f,) = run.stats["faults"]
+    assert f["cause"] == "FEEDBACK_TIMEOUT" and (f["state"], f["from"]) == ("FAULT", "RUNNING")
+    assert "joint2" in f["detail"]
+    assert run.emulator["faults"]["silence"] > 0
+    return run, f
+
+
+def assert_within_timeout(n_feedback: int, fault: dict) -> None:
+    """Joint 2 answered `n_feedback` cycles (one per cycle until silence@1.0 s); the fault
+    came within the timeout of the last (+1 period)."""
+    assert 990 <= n_feedback <= 1002, n_feedback
+    p = SILENT_TIMEOUT_PERIODS
+    assert n_feedback + p - 2 <= fault["cycle"] <= n_feedback + p + 1, (n_feedback, fault)
+
+
 def rmse_after(truth_q: np.ndarray, qd: np.ndarray, t: np.ndarray, after: float) -> np.ndarray:
     m = t >= after
     return np.sqrt(((qd[m] - truth_q[m]) ** 2).mean(axis=0))

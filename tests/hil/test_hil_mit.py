@@ -5,13 +5,18 @@ torque, exit motor mode, then no torque frames (judged from the independent reco
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from hil_helpers import LOCKSTEP, run_hil, smcd
+from hil_helpers import (
+    LOCKSTEP,
+    assert_within_timeout,
+    demo_tracks_sim,
+    run_hil,
+    silent_drive_run,
+)
 
 from smcd.config import factory
 from smcd.hil import deep_merge
@@ -25,18 +30,7 @@ DURATION = 3.0
 
 
 def test_lockstep_demo_tracks_sim_within_2_percent(tmp_path):
-    cfg = tmp_path / "paper-mit.yaml"
-    cfg.write_text(yaml.safe_dump(deep_merge(MIT, {"sim": {"duration": DURATION}})))
-    ref = json.loads(smcd("sim", "--config", str(cfg), "--json").stdout)
-    out = tmp_path / "demo"
-    r = json.loads(smcd("demo", "--config", str(cfg), "--duration", str(DURATION), "--out",
-                        str(out), "--json").stdout)
-    assert r["faults"] == [] and r["loop"]["cycles"] == round(DURATION / 1e-3)
-    for hil, off in zip(r["joints"], ref["joints"]):
-        print(f"{hil['name']}: rmse after 2 s demo {hil['rmse_pos_after_2s']:.6g} rad, sim "
-              f"{off['rmse_pos_after_2s']:.6g} rad "
-              f"({hil['rmse_pos_after_2s'] / off['rmse_pos_after_2s'] - 1:+.2%})")
-        assert hil["rmse_pos_after_2s"] == pytest.approx(off["rmse_pos_after_2s"], rel=0.02)
+    r, out = demo_tracks_sim(tmp_path, MIT, DURATION)
     # the independent recorder saw every command (one per joint and cycle) and a reply to each
     bus = r["bus_recording"]
     assert bus["complete"] and bus["torque_frames"] >= 2 * r["loop"]["cycles"]
@@ -95,22 +89,10 @@ def assert_zero_exit_then_none(run, zero_cycles, start=None, in_flight=False):
 
 
 def test_silent_drive_faults_then_zero_exit_and_no_torque(tmp_path):
-    timeout_periods = 5
-    cfg = deep_merge(deep_merge(MIT, LOCKSTEP), {"daemon": {
-        "feedback_timeout_ms": timeout_periods * 1.0, "max_bad_cycles": 100,
-        "fault_zero_cycles": 10}})
-    run = run_hil(tmp_path, overrides=cfg, faults=("silence:2@1.0",), duration=1.5,
-                  daemon_ok=(4,))
-    (f,) = run.stats["faults"]
-    assert f["cause"] == "FEEDBACK_TIMEOUT" and (f["state"], f["from"]) == ("FAULT", "RUNNING")
-    assert "joint2" in f["detail"]
-    # the last reply of joint 2 on the bus, then the fault within the timeout (+1 period)
+    run, f = silent_drive_run(tmp_path, MIT)
     (frames,) = run.bus_recording.frames.values()
     rep = frames[(frames["arbitration_id"] == 0)]
-    n2 = sum(1 for d in rep["data"] if d[0] == 2)
-    assert 990 <= n2 <= 1002, n2  # one reply per cycle until silence@1.0 s
-    assert n2 + timeout_periods - 2 <= f["cycle"] <= n2 + timeout_periods + 1, (n2, f)
-    assert run.emulator["faults"]["silence"] > 0
+    assert_within_timeout(sum(1 for d in rep["data"] if d[0] == 2), f)  # joint 2's replies
     assert_zero_exit_then_none(run, 10)
 
 

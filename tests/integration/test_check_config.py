@@ -233,3 +233,56 @@ def test_mit_six_byte_replies_load_less(tmp_path):
                         "joints: [{node_id: 1, gear_ratio: 5.0}, {node_id: 2, gear_ratio: 3.0}]}\n")
     assert p.returncode == 0, p.stderr
     assert "bus load 50.0 % (4000 frames/s, 500 bits per cycle) for profile mit" in p.stdout
+
+
+def test_cia402_example_load_by_hand():
+    """CiA 402 at 1 kHz, 2 drives, by hand (the formula above): SYNC (0 bytes) 44 + 8 + 3 =
+    55 bits; RPDO1 (4 bytes) 76 + 16 + 3 = 95; TPDO1 (8) 135; TPDO2 (statusword, 2 bytes)
+    60 + 12 + 3 = 75: 55 + 2 x (95 + 135 + 75) = 665 bits per cycle, 66.5 %, and the three
+    1-byte heartbeats (65 bits) at 10 Hz add 0.195 %: 66.7 %, 7030 frames/s."""
+    p = subprocess.run([sys.executable, "-m", "smcd.cli", "check-config",
+                        str(ROOT / "config" / "examples" / "paper-cia402.yaml")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert ("valid; bus load 66.7 % (7030 frames/s, 665 bits per cycle) for profile cia402"
+            in p.stdout), p.stdout
+
+
+@pytest.mark.parametrize("text,key", [
+    # torque actual mapped as well: 2 x 16 more data bits and their stuffing, 70.7 %
+    ("bus: {profile: cia402, cia402: {rated_torque_mnm: 500},"
+     " joints: [{node_id: 1, gear_ratio: 100}, {node_id: 2, gear_ratio: 100}]}\n", "bus.max_load"),
+    ("bus: {profile: cia402, cia402: {consumer_ms: 50, torque_actual: false}}\n",
+     "bus.cia402.consumer_ms"),  # the daemon's heartbeat comes every 100 ms
+    ("bus: {profile: cia402, cia402: {torque_actual: false},"
+     " joints: [{node_id: 1, gear_ratio: 3.14159265}, {node_id: 2}]}\n",
+     "bus.joints[0].gear_ratio"),
+    ("bus: {profile: cia402, cia402: {torque_actual: false},"
+     " joints: [{node_id: 0}, {node_id: 2}]}\n", "bus"),  # 0 is NMT's "every node"
+    ("bus: {profile: cia402, cia402: {master_id: 2, torque_actual: false}}\n", "bus"),
+    # 10 N m rated, direct drive: 0x6071 carries 327.67 N m, the paper's 300 fits; 1 N m not
+    ("bus: {profile: cia402, cia402: {rated_torque_mnm: 1000, torque_actual: false}}\n",
+     "controller.torque_limit[0]"),
+])
+def test_invalid_cia402_configs_exit_2_with_the_key(tmp_path, text, key):
+    p = check(tmp_path, text)
+    assert p.returncode == 2, p.stdout
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {key}: "), p.stderr
+
+
+def test_cia402_without_canopen_names_the_extra_in_one_line(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("bus: {profile: cia402, cia402: {torque_actual: false}}\n")
+    code = ("import sys; sys.modules['canopen'] = None\n"  # as if the extra were missing
+            "import importlib.util as u; real = u.find_spec\n"
+            "u.find_spec = lambda name, *a: None if name == 'canopen' else real(name, *a)\n"
+            "from smcd.cli import main\n"
+            f"sys.exit(main(['check-config', {str(f)!r}]))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2, p.stdout
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0] == (
+        "error: bus.profile: profile cia402 needs the 'cia402' extra: pip install "
+        "'smcd[cia402]'"), p.stderr

@@ -1,6 +1,8 @@
-"""CiA 402 drive and master over a real python-can `virtual` bus, two canopen Networks in one
-process; and the drive driven by canopen's own BaseNode402 (canopen.profiles.p402), code the
-project did not write.
+"""CiA 402 over a real python-can `virtual` bus, two canopen Networks in one process: the
+emulator's drive (canopen LocalNode) configured by the daemon's start-up (canopen
+RemoteNode) and cycled by the profile's own frames (SYNC, RPDO1 in; TPDO1, TPDO2, EMCY out),
+so the codec is checked against canopen's PDO packing; and the drive driven by canopen's own
+BaseNode402 (canopen.profiles.p402), code the project did not write.
 
 Waits are bounded by counts of SYNCs/TPDOs with generous deadlines; nothing asserts a time.
 """
@@ -15,8 +17,11 @@ import pytest
 canopen = pytest.importorskip("canopen")
 
 from smcd.drives.cia402 import Cia402Drive, Cia402Master  # noqa: E402
+from smcd.errors import InitError  # noqa: E402
+from smcd.protocol import DriveState, DriveStatus, Frame, JointMapping, JointState  # noqa: E402
 from smcd.protocol.cia402 import EDS_PATH, Scaling, State402  # noqa: E402
 from smcd.protocol.cia402 import state as s  # noqa: E402
+from smcd.protocol.cia402.profile import Cia402Controller  # noqa: E402
 
 DEADLINE_S = 10.0
 
@@ -61,83 +66,143 @@ def _stop_and_drain(task, probe) -> None:
     probe()
 
 
-def test_master_and_drive_back_to_back(networks):
+class Link:
+    """The daemon's side on a canopen Network: start-up by `Cia402Master`, then the codec's
+    frames sent with `send_message` and what comes back decoded by the codec."""
+
+    def __init__(self, net, ctrl: Cia402Controller) -> None:
+        self.net, self.ctrl = net, ctrl
+        self.got: list[JointState | DriveStatus] = []
+        for f in ctrl.can_filters():
+            net.subscribe(f["can_id"], self._rx)
+
+    def _rx(self, can_id, data, timestamp) -> None:
+        try:
+            self.got.append(self.ctrl.decode(Frame(can_id, bytes(data))))
+        except Exception:  # SDO answers are the master's, not the cycle's
+            pass
+
+    def send(self, frames) -> None:
+        for f in frames:
+            self.net.send_message(f.arbitration_id, f.data)
+
+    def cycle(self, torques=None) -> None:
+        n0 = len(self.got)
+        if torques is not None:
+            self.send(self.ctrl.encode_torques(torques))
+        self.send(self.ctrl.trigger_frames(0))
+        _until(lambda: sum(type(m) is JointState for m in self.got[n0:]) >= self.ctrl.n_joints,
+               "every TPDO1 of the SYNC")
+
+    def step(self, step) -> None:
+        self.send(step.frames)
+        if step.await_state is None:
+            return
+        _until(lambda: all(self.state(j) == step.await_state
+                           for j in range(self.ctrl.n_joints)), f"{step.await_state}")
+
+    def state(self, j: int):
+        st = [m for m in self.got if type(m) is DriveStatus and m.joint == j]
+        return st[-1].state if st else None
+
+    def last(self, j: int) -> JointState:
+        return [m for m in self.got if type(m) is JointState and m.joint == j][-1]
+
+
+def test_startup_then_the_codec_cycles_the_canopen_drive(networks):
     master_net, drive_net = networks
     clock = FakeClock()
-    sc = Scaling(4096, 1, 9, 1, 500, 1)
-    drives = [Cia402Drive(drive_net, n, scaling=sc, clock=clock) for n in (2, 3)]
-    master = Cia402Master(master_net, [2, 3], cycle_s=0.005, direction=[1, -1])
+    maps = [JointMapping(9.0, 1), JointMapping(9.0, -1)]
+    ctrl = Cia402Controller([2, 3], maps, encoder_increments=4096, rated_torque_mnm=500)
+    drives = [Cia402Drive(drive_net, n, scaling=sc, clock=clock)
+              for n, sc in zip((2, 3), ctrl.scalings)]
+    link = Link(master_net, ctrl)
+    master = Cia402Master(master_net, [2, 3], cycle_s=0.005, expect=ctrl.scalings)
     try:
         master.configure()
         assert [d.node.nmt.state for d in drives] == ["OPERATIONAL"] * 2
         assert drives[0].node.data_store[s.MODES_OF_OPERATION][0] == bytes([s.MODE_CST])
-        assert master.scalings[0].gear == 9 and master.scalings[1].direction == -1
-        master.enable()
+        for step in ctrl.enable_sequence():
+            link.step(step)
         assert [d.sm.state for d in drives] == [State402.OPERATION_ENABLED] * 2
-        # torque through the RPDO, applied at the SYNC
+        # the physics' state out through TPDO1 (packed by canopen), in through the codec
         drives[0].set_joint_state(0.5, -1.25)
         drives[1].set_joint_state(-0.25, 2.0)
-        master.set_torques([4.5, 9.0])
-        n0 = master.feedback(0).syncs
-        _until(lambda: drives[1].target_torque != 0 and master.feedback(0).syncs > n0 + 2,
-               "torque applied and fed back", master._sleep_cycle)
-        assert drives[0].target_torque == 1000 and drives[1].target_torque == -2000
-        assert drives[1].joint_torque == pytest.approx(-9.0)
-        f0, f1 = master.feedback(0), master.feedback(1)
-        lsb = 1 / sc.increments_per_rad
+        link.cycle([4.5, 9.0])  # torques in RPDO1, applied at this SYNC
+        assert drives[0].target_torque == 1000 and drives[1].target_torque == 2000 * -1
+        assert drives[1].joint_torque == pytest.approx(9.0 * -1 * -1)
+        lsb = 1 / ctrl.scalings[0].increments_per_rad
+        f0, f1 = link.last(0), link.last(1)
         assert f0.position == pytest.approx(0.5, abs=lsb)
         assert f0.velocity == pytest.approx(-1.25, abs=lsb)
-        assert f1.position == pytest.approx(0.25, abs=lsb)  # direction -1 at the master
-        assert f0.torque == pytest.approx(4.5) and f1.torque == pytest.approx(-9.0 * -1)
-        assert master.state(0) == State402.OPERATION_ENABLED
+        assert f1.position == pytest.approx(-0.25, abs=lsb)
+        assert link.state(0) == DriveState.ENABLED
         # an injected drive fault: EMCY with the code, statusword fault, torque off
         drives[1].inject_fault(0x2310)
-        _until(lambda: 1 in master.faults and master.state(1) == State402.FAULT,
-               "fault seen", master._sleep_cycle)
-        assert master.fault_code(1) == 0x2310 and drives[1].joint_torque == 0.0
-        assert 0 not in master.faults
-        master.fault_reset()
-        assert drives[1].sm.state == State402.SWITCH_ON_DISABLED and not master.faults
-        master.enable()
+        link.cycle([4.5, 9.0])
+        assert link.state(1) == DriveState.FAULT and ctrl.error_code(1) == 0x2310
+        assert drives[1].joint_torque == 0.0 and link.state(0) == DriveState.ENABLED
+        for step in ctrl.reset_sequence():
+            link.step(step)
+        assert drives[1].sm.state == State402.SWITCH_ON_DISABLED and ctrl.error_code(1) == 0
+        for step in ctrl.enable_sequence():
+            link.step(step)
         assert drives[1].sm.state == State402.OPERATION_ENABLED
     finally:
-        master.close()
         for d in drives:
             d.close()
+
+
+def test_startup_refuses_a_drive_whose_rated_torque_differs(networks):
+    master_net, drive_net = networks
+    drive = Cia402Drive(drive_net, 4, scaling=Scaling(rated_torque_mnm=800))
+    master = Cia402Master(master_net, [4], expect=[Scaling(rated_torque_mnm=500)])
+    try:
+        with pytest.raises(InitError, match=r"node 4: 0x6076 is 800, the config expects 500"):
+            master.configure()
+    finally:
+        drive.close()
+
+
+def test_startup_names_a_drive_that_does_not_answer(networks):
+    master_net, _ = networks
+    master = Cia402Master(master_net, [9], sdo_timeout_s=0.05)
+    with pytest.raises(InitError, match=r"node 9: no SDO answer"):
+        master.configure()
 
 
 def test_lost_sync_and_lost_master_heartbeat(networks):
     master_net, drive_net = networks
     clock = FakeClock()
     drive = Cia402Drive(drive_net, 4, clock=clock)
+    ctrl = Cia402Controller([4], encoder_increments=4096, rated_torque_mnm=1000)
+    link = Link(master_net, ctrl)
     master = Cia402Master(master_net, [4], cycle_s=0.005, heartbeat_ms=20, consumer_ms=60)
     try:
         master.configure()
-        master.enable()
-        master.set_torques([0.5])
-        _until(lambda: drive.target_torque == 500, "torque applied", master._sleep_cycle)
+        for step in ctrl.enable_sequence():
+            link.step(step)
+        hb = ctrl.heartbeat_frame(0, 0)
+        link.send([hb])
+        link.cycle([0.5])
+        assert drive.target_torque == 500
         _until(lambda: drive._last_master_hb is not None, "master heartbeat heard")
         assert drive.check() == 0  # the fake clock has not moved
         clock.t += 3 * 0.005 + 0.001  # three cycle periods without a SYNC
         assert drive.check() == s.EMCY_COMMUNICATION
         assert drive.sm.state == State402.FAULT and drive.joint_torque == 0.0
-        _until(lambda: master.faults.get(0) is not None, "EMCY at the master")
-        assert master.fault_code(0) == s.EMCY_COMMUNICATION
+        _until(lambda: ctrl.error_code(0) == s.EMCY_COMMUNICATION, "EMCY at the master")
         assert drive.emcy_sent == [s.EMCY_COMMUNICATION]
         # reset, re-enable, then the master's heartbeat stops
-        master.fault_reset()
-        master.enable()
-        _stop_and_drain(master._hb_task, lambda: master.nodes[0].sdo[0x6041].raw)
-        heard = drive._last_master_hb
+        for step in (*ctrl.reset_sequence(), *ctrl.enable_sequence()):
+            link.step(step)
+        link.send([hb])
+        _until(lambda: drive._last_master_hb == clock.t, "heartbeat at the new time")
         clock.t += 0.061
-        master._sleep_cycle()  # a SYNC at the new time, so only the heartbeat is late
-        _until(lambda: drive._last_sync == clock.t, "SYNC at the new time", master._sleep_cycle)
-        assert drive._last_master_hb == heard
+        link.cycle([0.5])  # a SYNC at the new time, so only the heartbeat is late
         assert drive.check() == s.EMCY_HEARTBEAT
-        _until(lambda: master.faults.get(0) is not None, "heartbeat EMCY at the master")
-        assert master.fault_code(0) == s.EMCY_HEARTBEAT
+        _until(lambda: ctrl.error_code(0) == s.EMCY_HEARTBEAT, "heartbeat EMCY at the master")
     finally:
-        master.close()
         drive.close()
 
 

@@ -124,9 +124,17 @@ def test_eds_has_the_objects_with_access_and_mapping():
     assert od[0x1016][1].access_type == "rw"
     assert od[0x1400][1].default == 0x205 and od[0x1400][2].default == 1
     assert od[0x1800][1].default == 0x185 and od[0x1801][1].default == 0x285
+    # the EDS's default mapping is the profile's layout table (what the master writes)
+    from smcd.protocol.cia402.profile import RPDO1, TPDO1, TPDO2
+
+    bits = {"H": 16, "h": 16, "i": 32}
+    for index, layout in ((0x1600, RPDO1), (0x1A00, TPDO1), (0x1A01, TPDO2)):
+        assert od[index][0].default == len(layout.objects)
+        for sub, (obj, code) in enumerate(layout.objects, 1):
+            assert od[index][sub].default == obj << 16 | bits[code], (hex(index), sub)
     assert od[0x1600][1].default == 0x60400010 and od[0x1600][2].default == 0x60710010
-    assert od[0x1A00][1].default == 0x60410010 and od[0x1A00][2].default == 0x60640020
-    assert od[0x1A01][1].default == 0x606C0020 and od[0x1A01][2].default == 0x60770010
+    assert od[0x1A00][1].default == 0x60640020 and od[0x1A00][2].default == 0x606C0020
+    assert od[0x1A01][1].default == 0x60410010 and od[0x1A01][2].default == 0x60770010
     assert od[0x6502].default & (1 << 9)  # cyclic synchronous torque
     assert od[0x1000].default & 0xFFFF == 402
     assert od[0x608F][1].default > 0 and od[0x6091][2].default > 0
@@ -163,3 +171,89 @@ def test_new_protocol_modules_are_pure():
     for banned in ("canopen", "can", "cantools", "numpy", "logging", "time", "socket",
                    "threading"):
         assert banned not in new, banned
+
+
+# -- the profile's cyclic frames, worked out by hand -----------------------------------------
+# CiA 301 predefined connection set: SYNC 0x080, EMCY 0x080 + id, TPDO1 0x180 + id, RPDO1
+# 0x200 + id, TPDO2 0x280 + id, heartbeat 0x700 + id; PDO data little endian in mapping order.
+# The scaling of joint 0: 4096 increments per motor revolution, 9:1 gear, 0.5 N m rated.
+
+
+def _pair():
+    from smcd.protocol import JointMapping, make_controller, make_drive
+
+    opts = {"encoder_increments": 4096, "rated_torque_mnm": 500}
+    maps = [JointMapping(9.0, 1), JointMapping(1.0, -1)]
+    return make_controller("cia402", [2, 5], maps, **opts), make_drive("cia402", [2, 5], maps,
+                                                                        **opts)
+
+
+def test_rpdo1_bytes_by_hand():
+    from smcd.protocol import Frame
+
+    ctrl, drive = _pair()
+    # 4.5 N m at the joint / 9 = 0.5 N m at the motor = 1000 per mille of 0.5 N m = 0x03E8;
+    # controlword enable operation 0x000F first
+    assert ctrl.encode_torque(0, 4.5) == Frame(0x202, bytes.fromhex("0f00e803"))
+    # joint 1 turns the other way: -(-2.0) / 1 = 2.0 N m = 4000 per mille = 0x0FA0
+    assert ctrl.encode_torque(1, -2.0) == Frame(0x205, bytes.fromhex("0f00a00f"))
+    # disabled: controlword 0x0006 (shutdown), torque 0
+    assert ctrl.encode_torque(0, 4.5, enable=False) == Frame(0x202, bytes.fromhex("06000000"))
+    msg = drive.decode(Frame(0x202, bytes.fromhex("0f00e803")))
+    assert (msg.joint, msg.torque, msg.enable) == (0, pytest.approx(4.5), True)
+    assert ctrl.trigger_frames(1) == (Frame(0x080, b""),)
+    assert ctrl.heartbeat_frame(0, 0) == Frame(0x77F, b"\x05")  # master id 127, OPERATIONAL
+
+
+def test_tpdo_and_emcy_bytes_by_hand():
+    from smcd.protocol import DriveState, Frame, JointState, StatusBits
+
+    ctrl, drive = _pair()
+    # increments per joint radian: 4096 * 9 / 2 pi = 5867.09; 0.5 rad -> 2933.54 -> 2934 =
+    # 0x00000B76; -1.25 rad/s -> -7333.86 -> -7334 = 0xFFFFE35A
+    tpdo1 = Frame(0x182, bytes.fromhex("760b00005ae3ffff"))
+    assert drive.encode_feedback(0, 0.5, -1.25) == tpdo1
+    # statusword OPERATION ENABLED: 0x27 (bits 0, 1, 2, 5) | 0x10 voltage enabled | 0x200
+    # remote = 0x0237; torque actual 0
+    tpdo2 = Frame(0x282, bytes.fromhex("37020000"))
+    assert drive.encode_status(0, DriveState.ENABLED) == tpdo2
+    assert ctrl.decode(tpdo2) == (0, DriveState.ENABLED, 0, 0x0237)
+    st = ctrl.decode(tpdo1)
+    assert type(st) is JointState and st.status == StatusBits.ENABLED
+    assert st.position == pytest.approx(2934 / (4096 * 9 / (2 * math.pi)), rel=1e-12)
+    assert st.velocity == pytest.approx(-7334 / (4096 * 9 / (2 * math.pi)), rel=1e-12)
+    # EMCY: error code 0x2310 (continuous over-current), error register 0x01, 5 zero bytes
+    emcy = Frame(0x082, bytes.fromhex("1023010000000000"))
+    assert drive.encode_emcy(0, 0x2310, 1) == emcy
+    assert ctrl.decode(emcy) == (0, DriveState.FAULT, 0x2310, 1)
+    # the statusword keeps the fault until a TPDO2 without the fault bit (0x0008) says reset
+    fault_sw = Frame(0x282, bytes.fromhex("08020000"))
+    assert ctrl.decode(fault_sw).state == DriveState.FAULT
+    assert ctrl.decode(Frame(0x282, bytes.fromhex("40020000"))) == (
+        0, DriveState.DISABLED, 0, 0x0240)  # SWITCH ON DISABLED: 0x40 | remote
+    # heartbeat: OPERATIONAL keeps the state, PRE-OPERATIONAL (0x7F) is a disabled drive
+    assert ctrl.decode(Frame(0x702, b"\x05")).state == DriveState.DISABLED
+    assert ctrl.decode(Frame(0x702, b"\x7f")) == (0, DriveState.DISABLED, 0, 0x7F)
+
+
+def test_wrong_frames_are_rejected_with_a_reason():
+    from smcd.protocol import DecodeError, Frame, RejectReason
+
+    ctrl, _ = _pair()
+    for frame, reason in (
+        (Frame(0x182, bytes(7)), RejectReason.WRONG_DLC),
+        (Frame(0x183, bytes(8)), RejectReason.UNKNOWN_ID),  # node 3 is no joint
+        (Frame(0x282, bytes.fromhex("ff7f0000")), RejectReason.OUT_OF_RANGE),  # no state
+        (Frame(0x702, b"\x01"), RejectReason.OUT_OF_RANGE),  # no NMT state
+        (Frame(0x582, bytes(8)), RejectReason.UNHANDLED),  # an SDO answer after start-up
+        (Frame(0x182, bytes(8), is_extended_id=True), RejectReason.WRONG_FORMAT),
+    ):
+        with pytest.raises(DecodeError) as err:
+            ctrl.decode(frame)
+        assert err.value.reason == reason, frame
+    # one TPDO1 per SYNC: a second one in the same cycle has a second sender
+    ctrl.trigger_frames(1)
+    ctrl.decode(Frame(0x182, bytes(8)))
+    with pytest.raises(DecodeError) as err:
+        ctrl.decode(Frame(0x182, bytes(8)))
+    assert err.value.reason == RejectReason.SECOND_SOURCE

@@ -33,6 +33,9 @@ def _decoders():
         "mit-drive6": make_drive("mit", [1, 127], [m, m], reply_len=6),
         "mit-drive8": make_drive("mit", [1, 127], [m, m], model="cubemars-ak60-6",
                                  reply_len=8),
+        "cia402-controller": make_controller("cia402", [1, 126], [m, m]),
+        "cia402-controller-short": make_controller("cia402", [3, 4], torque_actual=False),
+        "cia402-drive": make_drive("cia402", [1, 126], [m, m]),
     }
 
 
@@ -40,8 +43,10 @@ def _valid_frames():
     sc, sd = make_controller("smcd", [0, 5, 15]), make_drive("smcd", [0, 5, 15])
     oc, od = make_controller("odrive", [1, 63]), make_drive("odrive", [1, 63])
     mc, md = make_controller("mit", [1, 127]), make_drive("mit", [1, 127], reply_len=8)
+    cc, cd = make_controller("cia402", [1, 126]), make_drive("cia402", [1, 126])
     frames = [*mc.enable_sequence()[0].frames, *mc.disable_sequence()[0].frames,
-              *mc.set_zero_frames()]
+              *mc.set_zero_frames(),
+              *(f for step in (*cc.enable_sequence(), *cc.reset_sequence()) for f in step.frames)]
     for k in range(16):
         frames += [
             sd.encode_feedback(k % 3, k * 0.3, -k * 0.1, k % 16),
@@ -56,6 +61,13 @@ def _valid_frames():
             *oc.trigger_frames(k),
             mc.encode_torque(k % 2, k - 8.0),
             md.encode_feedback(k % 2, k * 0.7 - 5, 3.0 - k, 0, None, k - 8.0, 30 + k, k % 8),
+            cc.encode_torque(k % 2, k - 8.0, k % 3 > 0),
+            *cc.trigger_frames(k),
+            cc.heartbeat_frame(k, k),
+            cd.encode_feedback(k % 2, k * 0.7 - 5, 3.0 - k),
+            cd.encode_status(k % 2, k % 4, 0, k - 8.0),
+            cd.encode_emcy(k % 2, k * 4099 & 0xFFFF, k & 0xFF),
+            cd.encode_heartbeat(k % 2, (0, 4, 5, 0x7F)[k % 4]),
         ]
     return frames
 

@@ -43,7 +43,10 @@ def test_status_round_trip_all_profiles(name, state):
 
 # position, velocity, torque resolution on the wire where coarser than the natives' (MIT: one
 # code of the default model's 16/12-bit fields, ±12.5 rad, ±50 rad/s, ±18 N·m, geared 4:1)
-_COARSE = {"mit": (25 / 65535 / 4, 100 / 4095 / 4, 36 / 4095 * 4)}
+# CiA 402: one increment of the default 65536 per motor revolution, 1 per mille of the
+# default 10 N·m rated torque, both through the 4:1 gear)
+_COARSE = {"mit": (25 / 65535 / 4, 100 / 4095 / 4, 36 / 4095 * 4),
+           "cia402": (6.2832 / 65536 / 4, 6.2832 / 65536 / 4, 10e-3 * 4)}
 
 
 @pytest.mark.parametrize("name", sorted(PROFILES))
@@ -68,6 +71,8 @@ def test_feedback_and_torque_round_trip_all_profiles(name):
     ("smcd", None, (327.67, 327.67)),  # int16 at 0.01 N m: -327.68 .. 327.67
     ("odrive", [JointMapping(9.0, -1), JointMapping()], (9 * 3.4028234663852886e38,
                                                          3.4028234663852886e38)),
+    # 0x6071 INTEGER16 in per mille of the default 10 N m rated torque, x gear
+    ("cia402", [JointMapping(9.0, -1), JointMapping()], (32767e-3 * 10 * 9, 32767e-3 * 10)),
 ])
 def test_max_torque_is_what_the_command_frame_carries(name, maps, want):
     """The config check's bound: +-max_torque encodes, just beyond it does not."""

@@ -3,8 +3,10 @@
 It answers SDOs from the shipped EDS, runs the device-control state machine on controlword
 writes (SDO at once, RPDO at the next SYNC: transmission type 1 "synchronous"), samples and
 sends its synchronous TPDOs on every SYNC, produces its heartbeat (0x1017), sends an EMCY on
-a fault, and stops its torque when the SYNC stream (3 x 0x1006) or the master's heartbeat
-(0x1016) is lost. Time comes from the injected `clock`; `check()` runs the two watchdogs.
+a fault, and stops its torque when the SYNC stream (`sync_timeout_s`, default 3 x 0x1006) or
+the master's heartbeat (0x1016) is lost. Time comes from the injected `clock`; `check()` runs
+the two watchdogs. With `auto_tpdo=False` a SYNC only applies the RPDO values and the owner
+(the emulator, which moves the physics between the two) calls `transmit_tpdos()`.
 """
 
 from __future__ import annotations
@@ -39,8 +41,12 @@ class Cia402Drive:
         scaling: s.Scaling | None = None,
         eds: str | Path = EDS_PATH,
         clock: Callable[[], float] = time.monotonic,
+        sync_timeout_s: float | None = None,
+        auto_tpdo: bool = True,
     ) -> None:
         canopen = require("canopen", "cia402", "the CiA 402 drive")
+        self.sync_timeout_s = sync_timeout_s
+        self.auto_tpdo = auto_tpdo
         self._abort = canopen.sdo.SdoAbortedError
         self.node = canopen.LocalNode(node_id, str(eds))
         self.network = network
@@ -184,6 +190,12 @@ class Cia402Drive:
                 self._controlword(pending[s.CONTROLWORD])
             if s.TARGET_TORQUE in pending:
                 self.target_torque = pending[s.TARGET_TORQUE] if self.sm.torque_enabled else 0
+            if self.auto_tpdo:
+                self.transmit_tpdos()
+
+    def transmit_tpdos(self) -> None:
+        """Sample and send the TPDOs due at this SYNC (transmission type 1..240)."""
+        with self._lock:
             for tpdo in self.node.tpdo.values():
                 tt = tpdo.trans_type
                 if not tpdo.enabled or tt is None or not 1 <= tt <= 240 or self.syncs % tt:
@@ -216,9 +228,12 @@ class Cia402Drive:
         with self._lock:
             if not self.sm.torque_enabled:
                 return 0
-            period_us = struct.unpack("<I", self.node.get_data(s.CYCLE_PERIOD, 0))[0]
-            if period_us and self._last_sync is not None:
-                if now - self._last_sync > SYNC_LOSS_PERIODS * period_us * 1e-6:
+            timeout = self.sync_timeout_s
+            if timeout is None:
+                period_us = struct.unpack("<I", self.node.get_data(s.CYCLE_PERIOD, 0))[0]
+                timeout = SYNC_LOSS_PERIODS * period_us * 1e-6
+            if timeout and self._last_sync is not None:
+                if now - self._last_sync > timeout:
                     self._fault(s.EMCY_COMMUNICATION, s.ERROR_REGISTER_COMMUNICATION)
                     return s.EMCY_COMMUNICATION
             if self._hb_id is not None and self._last_master_hb is not None:
