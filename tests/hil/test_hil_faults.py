@@ -6,9 +6,11 @@ from __future__ import annotations
 import re
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from hil_helpers import LOCKSTEP, REALTIME, run_hil, sync_cycle_of_last_feedback
 
 from smcd.hil import deep_merge
@@ -18,6 +20,7 @@ pytestmark = pytest.mark.hil
 PERIOD = 1e-3
 NODES = (1, 2)
 HEARTBEAT_ID = 0x700
+MIT_EXAMPLE = Path(__file__).resolve().parents[2] / "config" / "examples" / "paper-mit.yaml"
 
 
 def assert_zero_then_none(run, zero_cycles):
@@ -52,7 +55,10 @@ def test_silence_faults_within_timeout_then_zero_then_no_torque(tmp_path):
     assert_zero_then_none(run, 10)
 
 
-def test_sigkilled_daemon_drive_watchdog_zeros_torque(tmp_path):
+@pytest.mark.parametrize("profile", ["smcd", "mit"])
+def test_sigkilled_daemon_drive_watchdog_zeros_torque(tmp_path, profile):
+    """The native drive latches its watchdog; an MIT actuator's CAN timeout zeroes the
+    torque until the next command (bgkatz `controller.timeout`), which never comes."""
     wd_ms = 50.0
 
     def kill(hil):
@@ -60,7 +66,8 @@ def test_sigkilled_daemon_drive_watchdog_zeros_torque(tmp_path):
         hil.children["daemon"].send_signal(signal.SIGKILL)
         time.sleep(0.4)  # plant time goes on (realtime): the drives must time out
 
-    cfg = deep_merge(REALTIME, {"emulator": {"drive_watchdog_ms": wd_ms}})
+    base = {} if profile == "smcd" else yaml.safe_load(MIT_EXAMPLE.read_text())
+    cfg = deep_merge(deep_merge(base, REALTIME), {"emulator": {"drive_watchdog_ms": wd_ms}})
     run = run_hil(tmp_path, overrides=cfg, mode="realtime", duration=None, recorder=False,
                   truth=True, action=kill, daemon_ok=(-signal.SIGKILL,))
     truth = np.load(tmp_path / "truth.npz")

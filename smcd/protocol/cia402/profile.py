@@ -282,7 +282,9 @@ class Cia402Controller(_Cia402Base):
 
     def _step(self, cw: int, await_state: DriveState | None) -> SequenceStep:
         """RPDO1 with `cw` and zero torque to every drive, then a SYNC: the drives apply a
-        synchronous RPDO at the next SYNC and answer it with their statusword."""
+        synchronous RPDO at the next SYNC and answer it with their statusword (and a TPDO1,
+        owed from now on, so it never counts as a second sender's)."""
+        self.answers.request(self.answers.cycle)
         return SequenceStep((*(self.rpdo(j, cw, 0) for j in range(self.n_joints)),
                              Frame(SYNC_ID, b"")), await_state)
 
