@@ -79,7 +79,7 @@ def _clients(live_url: str, metrics_url: str, stop: threading.Event) -> dict[str
     try:
         stuck = FoxgloveClient(live_url, max_queue=1)
         for topic in (sc.JOINT_STATES_TOPIC, sc.CONTROLLER_TOPIC):
-            stuck.subscribe(topic)
+            stuck.subscribe_confirmed(topic)  # one message each, then it never reads
     except Exception as err:  # the daemon stopped early (a fault on a loaded machine)
         return {"clients_ok": 0, "client_errors": 51, "scrapes": 0, "error": repr(err)}
     crowd: list[Any] = [None] * 50
@@ -89,7 +89,7 @@ def _clients(live_url: str, metrics_url: str, stop: threading.Event) -> dict[str
         _nice()
         try:
             c = FoxgloveClient(live_url, max_queue=1)
-            c.subscribe(sc.JOINT_STATES_TOPIC)
+            c.subscribe_confirmed(sc.JOINT_STATES_TOPIC)
             c.collect(sc.JOINT_STATES_TOPIC, 10)
             crowd[i] = c
         except Exception as err:  # counted in the result

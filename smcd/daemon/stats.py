@@ -1,7 +1,9 @@
 """Loop statistics kept without allocation: fixed histograms and plain counters.
 
-Each histogram has 1 us bins up to `HIST_US` plus one overflow bin; `record` is an index
-increment. Percentiles are computed on demand (status requests), never in the loop.
+Each histogram has 1 us bins up to `HIST_US` plus one overflow bin, and 0.1 us bins below
+`FINE_US` (a lateness p99 of a few microseconds is then read to a tenth, not rounded up to
+the next microsecond); `record` is one or two index increments. Percentiles are computed on
+demand (status requests), never in the loop.
 """
 
 from __future__ import annotations
@@ -9,21 +11,27 @@ from __future__ import annotations
 from typing import Any
 
 HIST_US = 20_000  # 20 ms of 1 us bins
+FINE_US = 100  # below it, 100 ns bins as well
 
 
 class Histogram:
-    """Counts of integer-microsecond samples; exact max, percentiles to the bin."""
+    """Counts of samples in 1 us bins (`bins`, what the metrics read) and, below `FINE_US`,
+    in 0.1 us bins (`fine`); exact max, percentiles to the bin."""
 
-    __slots__ = ("bins", "count", "max_ns", "sum_ns", "_top")
+    __slots__ = ("bins", "fine", "count", "max_ns", "sum_ns", "_top", "_fine_ns")
 
     def __init__(self, top_us: int = HIST_US) -> None:
         self.bins = [0] * (top_us + 1)
+        fine_us = min(FINE_US, top_us)
+        self.fine = [0] * (fine_us * 10)
+        self._fine_ns = fine_us * 1000
         self._top = top_us
         self.reset()
 
     def reset(self) -> None:
-        for i in range(len(self.bins)):
-            self.bins[i] = 0
+        for b in (self.bins, self.fine):
+            for i in range(len(b)):
+                b[i] = 0
         self.count = 0
         self.max_ns = 0
         self.sum_ns = 0
@@ -33,6 +41,8 @@ class Histogram:
             ns = 0
         us = ns // 1000
         self.bins[us if us < self._top else self._top] += 1
+        if ns < self._fine_ns:
+            self.fine[ns // 100] += 1
         self.count += 1
         self.sum_ns += ns
         if ns > self.max_ns:
@@ -44,7 +54,13 @@ class Histogram:
             return 0.0
         need = p * self.count
         acc = 0
-        for i, c in enumerate(self.bins):
+        top = self.max_ns / 1000.0
+        for i, c in enumerate(self.fine):
+            acc += c
+            if acc >= need and c:
+                return min((i + 1) / 10, top)
+        for i in range(len(self.fine) // 10, len(self.bins)):  # the rest: 1 us bins
+            c = self.bins[i]
             acc += c
             if acc >= need and c:
                 return float(min(i + 1, self.max_ns / 1000.0)) if i < self._top else (

@@ -64,6 +64,22 @@ class FoxgloveClient:
                                  "subscriptions": [{"id": sub, "channelId": ch["id"]}]}))
         return ch
 
+    def subscribe_confirmed(self, topic: str, attempts: int = 4,
+                            wait: float = 5.0) -> dict[str, Any]:
+        """Subscribe to `topic` and read until a message on it arrives, subscribing again
+        (a new subscription id) if none comes within `wait`: on a loaded machine
+        foxglove-sdk has refused a subscribe sent right after the advertise ("unknown
+        channel"). Returns the channel; raises TimeoutError after `attempts`."""
+        for _ in range(attempts):
+            n = len(self.messages.get(topic, ()))
+            ch = self.subscribe(topic)
+            try:
+                self.pump(lambda n=n: len(self.messages.get(topic, ())) > n, wait)
+                return ch
+            except TimeoutError:
+                continue
+        raise TimeoutError(f"no message on {topic} after {attempts} subscriptions")
+
     def collect(self, topic: str, n: int, timeout: float = 20.0) -> list[tuple[int, Any]]:
         self.pump(lambda: len(self.messages.get(topic, ())) >= n, timeout)
         return self.messages[topic]

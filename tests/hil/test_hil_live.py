@@ -71,10 +71,10 @@ def test_live_view_and_metrics_of_a_lockstep_run(tmp_path):
         truth = FoxgloveClient(truth_url)
         try:
             assert client.subprotocol in SUBPROTOCOLS
-            ch = client.subscribe(sc.JOINT_STATES_TOPIC)
+            ch = client.subscribe_confirmed(sc.JOINT_STATES_TOPIC)
             assert (ch["schemaName"], ch["encoding"]) == (sc.JOINT_STATES_SCHEMA_NAME, "json")
             assert {sc.CONTROLLER_TOPIC, sc.JOINT_STATES_TOPIC} <= set(client.channels)
-            truth.subscribe(sc.JOINT_STATES_TOPIC)
+            truth.subscribe_confirmed(sc.JOINT_STATES_TOPIC)
             live = list(client.collect(sc.JOINT_STATES_TOPIC, 20))
             true = list(truth.collect(sc.JOINT_STATES_TOPIC, 20))
             m2 = scrape(metrics_url)
@@ -129,13 +129,13 @@ def test_a_stuck_client_and_50_at_once_do_not_stop_the_loop_or_the_recording(tmp
         hil.wait_ready()
         stuck = FoxgloveClient(live_url, max_queue=1)
         for topic in (sc.JOINT_STATES_TOPIC, sc.CONTROLLER_TOPIC):
-            stuck.subscribe(topic)  # and then it never reads again
+            stuck.subscribe_confirmed(topic)  # one message each, and then it never reads again
         crowd: list[object] = [None] * 50
 
         def join(i: int) -> None:
             try:
                 c = FoxgloveClient(live_url)
-                c.subscribe(sc.JOINT_STATES_TOPIC)
+                c.subscribe_confirmed(sc.JOINT_STATES_TOPIC)
                 c.collect(sc.JOINT_STATES_TOPIC, 3)
                 crowd[i] = c
             except BaseException as err:  # noqa: BLE001 (reported below)
@@ -149,8 +149,10 @@ def test_a_stuck_client_and_50_at_once_do_not_stop_the_loop_or_the_recording(tmp
         try:
             errors = [c for c in crowd if not isinstance(c, FoxgloveClient)]
             assert not errors, errors[:3]
-            m = scrape(metrics_url)
-            assert m["smcd_live_subscriptions"][()] >= 52
+            # the server's child reports its subscription gauge as it drains samples
+            m = wait_for(lambda: (m := scrape(metrics_url))
+                         and m["smcd_live_subscriptions"][()] >= 52 and m, 30,
+                         "52 subscriptions in the metrics")
             assert state_of(m) == "RUNNING"
             code = hil.wait("daemon", 120, ok=(0,))
         finally:

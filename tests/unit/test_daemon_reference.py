@@ -99,3 +99,16 @@ def test_histogram_percentiles():
     assert h.summary()["max_us"] == 5000.0
     h.reset()
     assert h.count == 0 and h.percentile_us(0.99) == 0.0
+    # below FINE_US the bins are 0.1 us: a p99 of a few microseconds reads to a tenth
+    for ns in [1_000] * 980 + [2_340] * 15 + [2_660] * 5:
+        h.record(ns)
+    assert h.percentile_us(0.5) == pytest.approx(1.1)  # the bin 1.0..1.1 us
+    assert h.percentile_us(0.99) == pytest.approx(2.4)
+    assert h.percentile_us(0.999) == pytest.approx(2.66)  # capped at the exact max
+    h.record(150_000)  # above FINE_US: the 1 us bins again
+    h.record(150_000)
+    assert h.percentile_us(0.999) == pytest.approx(150.0)
+    small = Histogram(top_us=50)  # fine bins never reach past the coarse overflow bin
+    for us in (10, 60, 70):
+        small.record(us * 1000)
+    assert small.percentile_us(0.99) == 70.0 and small.percentile_us(0.3) == 10.1
