@@ -340,7 +340,10 @@ def render(res: dict) -> str:
             f"| live view + metrics, a stuck client and 50 more: loop lateness p99 | "
             f"{_f(live['lateness_p99_us_clients'])} us | no clients "
             f"{_f(live['lateness_p99_us_no_clients'])} us (ratio {_f(live['ratio'], 2)}); "
-            f"runs without a fault {live.get('runs_without_faults')} | median of "
+            f"p99.9 {_f(live.get('lateness_p999_us_clients'))} vs "
+            f"{_f(live.get('lateness_p999_us_no_clients'))} us; per run p99 "
+            f"{live.get('lateness_p99_us_per_run')}; runs without a fault "
+            f"{live.get('runs_without_faults')} | median of "
             f"{live['runs']} x {_f(live['duration_s'], 0)} s, alternating |")
     lines += [
         *_recorder_rows(rec),

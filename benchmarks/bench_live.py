@@ -142,6 +142,7 @@ def one_run(workdir: Path, seconds: float, with_clients: bool) -> dict[str, Any]
         hil.stop("emulator", signal.SIGTERM)
         st = json.loads(daemon.stdout())
     return {"code": code, "lateness_p99_us": st["lateness_p99_us"],
+            "lateness_p999_us": st["stats"]["lateness"]["p999_us"],
             "overruns": st["stats"]["overruns"], "cycles": st["stats"]["cycles"],
             "recorder_dropped": st["recorder"]["dropped"],
             "faults": [f["cause"] for f in st["faults"]], **seen}
@@ -156,6 +157,7 @@ def run(seconds: float = 10.0, runs: int = 3) -> dict[str, Any]:
                 r = one_run(Path(tmp) / f"{name}-{i}", seconds, name == "clients")
                 res[name].append(r)
                 print(f"run {i} {name:10s}: lateness p99 {r['lateness_p99_us']:7.1f} us, "
+                      f"p99.9 {r['lateness_p999_us']:7.1f} us, "
                       f"{r['overruns']} overruns, {r['cycles']} cycles, recorder dropped "
                       f"{r['recorder_dropped']}, faults {r['faults']}"
                       + (f", {r['clients_ok']} clients, {r['client_errors']} failed, "
@@ -163,11 +165,15 @@ def run(seconds: float = 10.0, runs: int = 3) -> dict[str, Any]:
     # a run that latched a fault stopped recording lateness early: medians of the others
     clean = {k: [r for r in v if not r["faults"]] or v for k, v in res.items()}
     p99 = {k: statistics.median(r["lateness_p99_us"] for r in v) for k, v in clean.items()}
+    p999 = {k: statistics.median(r["lateness_p999_us"] for r in v) for k, v in clean.items()}
     return {
         "runs": runs, "duration_s": seconds,
         "lateness_p99_us_no_clients": p99["no_clients"],
         "lateness_p99_us_clients": p99["clients"],
         "ratio": p99["clients"] / p99["no_clients"] if p99["no_clients"] else None,
+        # beside the target: the tail beyond the p99, and the cycles that missed
+        "lateness_p999_us_no_clients": p999["no_clients"],
+        "lateness_p999_us_clients": p999["clients"],
         "overruns_clients": sum(r["overruns"] for r in res["clients"]),
         "overruns_no_clients": sum(r["overruns"] for r in res["no_clients"]),
         "recorder_dropped": sum(r["recorder_dropped"] for v in res.values() for r in v),
@@ -176,6 +182,9 @@ def run(seconds: float = 10.0, runs: int = 3) -> dict[str, Any]:
         "runs_without_faults": {k: sum(not r["faults"] for r in v) for k, v in res.items()},
         "lateness_p99_us_per_run": {k: [r["lateness_p99_us"] for r in v]
                                     for k, v in res.items()},
+        "lateness_p999_us_per_run": {k: [r["lateness_p999_us"] for r in v]
+                                     for k, v in res.items()},
+        "overruns_per_run": {k: [r["overruns"] for r in v] for k, v in res.items()},
         "load": os.getloadavg()[0],
     }
 
@@ -191,6 +200,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print(f"  lateness p99 without clients  {r['lateness_p99_us_no_clients']:7.1f} us")
     print(f"  lateness p99 with clients     {r['lateness_p99_us_clients']:7.1f} us")
     print(f"  ratio                          {r['ratio']:.3f} (target <= 1.10)")
+    print(f"  lateness p99.9 without / with  {r['lateness_p999_us_no_clients']:.1f} / "
+          f"{r['lateness_p999_us_clients']:.1f} us")
     print(f"  runs without a fault           {r['runs_without_faults']}")
     print(f"  overruns {r['overruns_no_clients']} / {r['overruns_clients']}, recorder dropped "
           f"{r['recorder_dropped']}, client errors {r['client_errors']}, "

@@ -468,7 +468,7 @@ def main() -> int:
 
             log("live view: 1 kHz realtime with and without a stuck client and 50 more")
             res["live"] = bench_live.run(seconds=3.0 if args.quick else 10.0,
-                                         runs=1 if args.quick else 5)
+                                         runs=1 if args.quick else 7)
         except ImportError as err:  # the `live`/`metrics` extras are not installed
             res["live"] = {"skipped": str(err)}
     res["busload"] = busload()
