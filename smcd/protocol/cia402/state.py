@@ -142,9 +142,6 @@ TRANSITIONS: dict[tuple[State402, Command], State402] = {
     (_S.QUICK_STOP_ACTIVE, Command.ENABLE_OPERATION): _S.OPERATION_ENABLED,  # 16
 }
 
-ENABLE_COMMANDS = (Command.SHUTDOWN, Command.SWITCH_ON, Command.ENABLE_OPERATION)
-ENABLE_STATES = (_S.READY_TO_SWITCH_ON, _S.SWITCHED_ON, _S.OPERATION_ENABLED)
-
 
 class DriveStateMachine:
     """The drive side of device control. `fault(code)` enters FAULT REACTION ACTIVE and, the
