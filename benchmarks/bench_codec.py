@@ -52,6 +52,7 @@ def run(runs: int = RUNS, number: int = NUMBER) -> dict[str, float | int]:
         "odrive_encode_torque_us": _per_frame_us(lambda: oc.encode_torque(3, 12.34), number, runs),
         "odrive_decode_feedback_us": _per_frame_us(lambda: oc.decode(od_frame), number, runs),
     }
+    result.update(_cia402(runs, number))
     result["smcd_encode_torque_vs_baseline"] = (
         result["smcd_encode_torque_us"] / result["baseline_struct_pack_us"]
     )
@@ -59,6 +60,43 @@ def run(runs: int = RUNS, number: int = NUMBER) -> dict[str, float | int]:
         result["smcd_decode_feedback_us"] / result["baseline_struct_unpack_us"]
     )
     return result
+
+
+def _cia402(runs: int, number: int) -> dict[str, float]:
+    """The CiA 402 cycle's codec (struct from the PDO layout table) beside canopen's own PDO
+    decoding of the same TPDO1 (a RemoteNode's map, mapped as the daemon's start-up maps
+    it): what decoding the feedback through canopen in the loop would cost."""
+    cc = make_controller("cia402", [1, 2])
+    cd = make_drive("cia402", [1, 2])
+    frame = cd.encode_feedback(0, 0.5, -1.25)
+    out = {"cia402_encode_torque_us": _per_frame_us(lambda: cc.encode_torque(0, 12.34),
+                                                    number, runs),
+           "cia402_decode_feedback_us": _per_frame_us(lambda: cc.decode(frame), number, runs)}
+    try:
+        import canopen
+    except ImportError:  # the cia402 extra is not installed
+        return out
+    from smcd.protocol.cia402 import EDS_PATH
+    from smcd.protocol.cia402.profile import TPDO1
+
+    node = canopen.RemoteNode(1, str(EDS_PATH))
+    canopen.Network().add_node(node)
+    node.tpdo.read(from_od=True)
+    pdo = node.tpdo[1]
+    pdo.clear()
+    for index in TPDO1.indices():
+        pdo.add_variable(index)
+    pdo.enabled = True
+    pdo.cob_id = frame.arbitration_id
+    variables = list(pdo)
+
+    def canopen_decode():
+        pdo.on_message(frame.arbitration_id, frame.data, 0.0)
+        return [v.raw for v in variables]
+
+    assert canopen_decode() == list(TPDO1.struct().unpack(frame.data))
+    out["cia402_canopen_pdo_decode_us"] = _per_frame_us(canopen_decode, number, runs)
+    return out
 
 
 def main() -> dict[str, float | int]:

@@ -318,6 +318,13 @@ def render(res: dict) -> str:
         f"| ODrive encode torque / decode feedback | {_f(codec['odrive_encode_torque_us'], 2)} / "
         f"{_f(codec['odrive_decode_feedback_us'], 2)} us | | median of {codec['runs']} |",
     ]
+    if "cia402_decode_feedback_us" in codec:
+        lines.append(
+            f"| CiA 402 encode RPDO1 / decode TPDO1 (struct, from the PDO layout table) | "
+            f"{_f(codec['cia402_encode_torque_us'], 2)} / "
+            f"{_f(codec['cia402_decode_feedback_us'], 2)} us | canopen's own PDO decode of "
+            f"the same TPDO1 {_f(codec.get('cia402_canopen_pdo_decode_us'), 2)} us | median "
+            f"of {codec['runs']} |")
     if "lockstep_period_us" in emu:
         lines.append(f"| emulator lockstep CPU per 1 ms period (0.1 ms RK4) | "
                      f"{_f(emu['lockstep_period_us'])} us | bare plant "

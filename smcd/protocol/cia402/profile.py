@@ -176,6 +176,7 @@ class Cia402Controller(_Cia402Base):
         self.consumer_ms = consumer_ms
         self.answers = AnswerBudget(self.n_joints, answer_window)
         self._sw = [0] * self.n_joints  # the newest statusword per joint
+        self._bits = [0] * self.n_joints  # its StatusBits, for the joint's TPDO1
         self._emcy = [0] * self.n_joints  # the newest EMCY error code (0 after a reset)
         self._ranges = {
             TPDO1.cob_base: 1, TPDO2.cob_base: 2, EMCY_BASE: 3, HEARTBEAT_BASE: 4, SDO_TX: 5}
@@ -185,12 +186,14 @@ class Cia402Controller(_Cia402Base):
                 for base in (TPDO1.cob_base, TPDO2.cob_base, EMCY_BASE, HEARTBEAT_BASE, SDO_TX)
                 for n in self.node_ids]
 
-    def _status_bits(self, j: int) -> int:
-        st = s.decode_statusword(self._sw[j])
+    @staticmethod
+    def _status_bits(sw: int) -> int:
+        """The JointState status bits of a statusword (kept per joint as TPDO2 arrives)."""
+        st = s.decode_statusword(sw)
         bits = StatusBits.ENABLED if st == s.State402.OPERATION_ENABLED else StatusBits.NONE
-        if self._sw[j] & s.SW_FAULT:
+        if sw & s.SW_FAULT:
             bits |= StatusBits.FAULT
-        if self._sw[j] & s.SW_WARNING:
+        if sw & s.SW_WARNING:
             bits |= StatusBits.WARNING
         return int(bits)
 
@@ -217,7 +220,7 @@ class Cia402Controller(_Cia402Base):
             pos, vel = self._tpdo1.unpack(d)
             sc = self.scalings[joint]
             return JointState(joint, self._offset[joint] + sc.position(pos), sc.velocity(vel),
-                              self._status_bits(joint), -1)
+                              self._bits[joint], -1)
         if kind == 2:
             self._dlc(frame, joint, self._tpdo2.size)
             sw = d[0] | d[1] << 8
@@ -225,6 +228,7 @@ class Cia402Controller(_Cia402Base):
                 raise _reject(RejectReason.OUT_OF_RANGE, frame, joint,
                               f"statusword 0x{sw:04X} is no 402 state")
             self._sw[joint] = sw
+            self._bits[joint] = self._status_bits(sw)
             if not sw & s.SW_FAULT:  # sent after the EMCY (one node's frames keep their
                 self._emcy[joint] = 0  # order): the fault is reset
             return self._status(joint, sw)
