@@ -182,13 +182,14 @@ class Daemon:
         """Control socket commands (on the caller's thread); see `Requests.handle`."""
         return self.requests.handle(req, timeout)
 
-    def status(self) -> dict[str, Any]:
+    def status(self, percentiles: bool = True) -> dict[str, Any]:
         """The loop's published snapshot (a fresh one when asked on the loop thread, or
-        while no loop runs), with the histograms' summaries."""
+        while no loop runs), with the histograms' summaries (`percentiles` False: without,
+        for a reader that must not scan the bins on the daemon's GIL, the metrics)."""
         if self._loop_thread is None or threading.get_ident() == self._loop_thread:
             self._publish()
         return render(self._snap, self.stats, timing=self.dcfg.timing, period=self.period,
-                      realtime=self.rt_report)
+                      realtime=self.rt_report, percentiles=percentiles)
 
     def _snapshot(self) -> Snapshot:
         sup, bus, srv = self.sup, self.bus, self.server

@@ -64,14 +64,16 @@ def take(state: State, fault: Fault, detail: str, faults: Iterable[dict[str, Any
 
 
 def render(s: Snapshot, stats: LoopStats, *, timing: str, period: float,
-           realtime: dict[str, Any]) -> dict[str, Any]:
-    """The `status` answer: the snapshot, and the histograms read live (any thread)."""
-    hist = stats.histograms()
+           realtime: dict[str, Any], percentiles: bool = True) -> dict[str, Any]:
+    """The `status` answer: the snapshot, and the histograms read live (any thread; with
+    `percentiles` False their summaries are left out and `lateness_p99_us` is None)."""
+    hist = stats.histograms() if percentiles else {}
     return {
         "state": s.state, "timing": timing, "rate_hz": round(s.rate_hz, 3),
         "period_s": period, "fault": s.fault, "faults": list(s.faults),
         "transitions": list(s.transitions), "joints": [dict(j) for j in s.joints],
-        "stats": {**s.counters, **hist}, "lateness_p99_us": hist["lateness"]["p99_us"],
+        "stats": {**s.counters, **hist},
+        "lateness_p99_us": hist["lateness"]["p99_us"] if hist else None,
         "bus": dict(s.bus), "recorder": s.recorder, "control": s.control,
         "reloads": s.reloads, "reload_errors": s.reload_errors, "realtime": realtime,
     }

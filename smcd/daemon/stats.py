@@ -8,20 +8,28 @@ demand (status requests), never in the loop.
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from typing import Any
 
 HIST_US = 20_000  # 20 ms of 1 us bins
 FINE_US = 100  # below it, 100 ns bins as well
+#: the upper edges [us] of the few buckets kept as the loop records (the metrics' histogram
+#: buckets: a scrape copies these, not the 20,001 bins)
+BUCKET_EDGES_US = (10, 20, 50, 100, 200, 300, 500, 750, 1000, 2000, 5000, 10000, 20000)
 
 
 class Histogram:
     """Counts of samples in 1 us bins (`bins`, what the metrics read) and, below `FINE_US`,
     in 0.1 us bins (`fine`); exact max, percentiles to the bin."""
 
-    __slots__ = ("bins", "fine", "count", "max_ns", "sum_ns", "_top", "_fine_ns")
+    __slots__ = ("bins", "fine", "buckets", "count", "max_ns", "sum_ns", "_top", "_fine_ns",
+                 "_bucket_of")
 
     def __init__(self, top_us: int = HIST_US) -> None:
         self.bins = [0] * (top_us + 1)
+        # bin -> bucket: samples below each edge, the last one (overflow too) beyond them all
+        self.buckets = [0] * (len(BUCKET_EDGES_US) + 1)
+        self._bucket_of = [bisect_right(BUCKET_EDGES_US, i) for i in range(top_us + 1)]
         fine_us = min(FINE_US, top_us)
         self.fine = [0] * (fine_us * 10)
         self._fine_ns = fine_us * 1000
@@ -29,7 +37,7 @@ class Histogram:
         self.reset()
 
     def reset(self) -> None:
-        for b in (self.bins, self.fine):
+        for b in (self.bins, self.fine, self.buckets):
             for i in range(len(b)):
                 b[i] = 0
         self.count = 0
@@ -40,7 +48,9 @@ class Histogram:
         if ns < 0:
             ns = 0
         us = ns // 1000
-        self.bins[us if us < self._top else self._top] += 1
+        i = us if us < self._top else self._top
+        self.bins[i] += 1
+        self.buckets[self._bucket_of[i]] += 1
         if ns < self._fine_ns:
             self.fine[ns // 100] += 1
         self.count += 1

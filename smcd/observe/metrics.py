@@ -15,22 +15,20 @@ from collections.abc import Iterator
 from typing import Any
 
 from .. import __version__
+from ..daemon.stats import BUCKET_EDGES_US
 
 logger = logging.getLogger(__name__)
 
-#: Upper bucket edges of the lateness and compute-time histograms [us].
-BUCKETS_US = (10, 20, 50, 100, 200, 300, 500, 750, 1000, 2000, 5000, 10000, 20000)
-
 
 def _bucketed(hist: Any) -> tuple[list[tuple[str, float]], float]:
-    """Cumulative (le, count) pairs in seconds and the sum [s] of a `daemon.stats.Histogram`."""
-    bins = list(hist.bins)  # one copy: buckets and count agree even while the loop records
-    out, acc, lo = [], 0, 0
-    for edge in BUCKETS_US:
-        acc += sum(bins[lo:edge])
-        lo = edge
+    """Cumulative (le, count) pairs in seconds and the sum [s] of a `daemon.stats.Histogram`,
+    from its buckets (`BUCKET_EDGES_US`, counted as the loop records)."""
+    counts = list(hist.buckets)  # one copy of a few ints: buckets and count agree
+    out, acc = [], 0
+    for edge, c in zip(BUCKET_EDGES_US, counts):
+        acc += c
         out.append((f"{edge * 1e-6:g}", acc))
-    out.append(("+Inf", acc + sum(bins[lo:])))
+    out.append(("+Inf", acc + counts[-1]))
     return out, hist.sum_ns * 1e-9
 
 
@@ -62,10 +60,10 @@ class DaemonCollector:
     def _status(self) -> dict[str, Any]:
         for _ in range(3):
             try:
-                return self.daemon.status()
+                return self.daemon.status(percentiles=False)
             except RuntimeError:  # a collection changed size under us: read again
                 continue
-        return self.daemon.status()
+        return self.daemon.status(percentiles=False)
 
     def collect(self) -> Iterator[Any]:
         from prometheus_client.core import (

@@ -25,10 +25,11 @@ from websockets.sync.client import connect  # noqa: E402
 from smcd.bus import CanBus, open_bus  # noqa: E402
 from smcd.config import load_config  # noqa: E402
 from smcd.daemon import Daemon, Histogram  # noqa: E402
+from smcd.daemon.stats import BUCKET_EDGES_US  # noqa: E402
 from smcd.errors import ConfigError, InitError  # noqa: E402
 from smcd.observe import Tee  # noqa: E402
 from smcd.observe.live import LiveSink  # noqa: E402
-from smcd.observe.metrics import BUCKETS_US, MetricsServer, _bucketed  # noqa: E402
+from smcd.observe.metrics import MetricsServer, _bucketed  # noqa: E402
 from smcd.recorder import RecorderThread, read_recording  # noqa: E402
 from smcd.recorder import schemas as sc  # noqa: E402
 
@@ -138,7 +139,7 @@ def test_bucketed_histogram_is_cumulative_in_seconds():
     buckets, total = _bucketed(h)
     b = dict(buckets)
     assert b["1e-05"] == 1 and b["2e-05"] == 3 and b["0.0002"] == 4 and b["0.001"] == 5
-    assert b["0.02"] == 5 and b["+Inf"] == 6 and len(buckets) == len(BUCKETS_US) + 1
+    assert b["0.02"] == 5 and b["+Inf"] == 6 and len(buckets) == len(BUCKET_EDGES_US) + 1
     assert total == pytest.approx((5 + 15 + 15 + 150 + 999 + 30_000 + 3) * 1e-6)
 
 

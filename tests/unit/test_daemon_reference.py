@@ -112,3 +112,19 @@ def test_histogram_percentiles():
     for us in (10, 60, 70):
         small.record(us * 1000)
     assert small.percentile_us(0.99) == 70.0 and small.percentile_us(0.3) == 10.1
+
+
+def test_histogram_buckets_count_as_the_bins_do():
+    """The few buckets the metrics read are kept as the loop records: each equals the bins
+    below its edge (the last one: everything beyond the last edge, the overflow too)."""
+    from smcd.daemon.stats import BUCKET_EDGES_US
+
+    h = Histogram(top_us=20_000)
+    for us in (0, 5, 9.99, 10, 10.5, 19, 150, 999, 1000, 19_999, 20_000, 30_000):
+        h.record(int(us * 1000))
+    below = [sum(h.bins[:e]) for e in BUCKET_EDGES_US]
+    cumulative = [sum(h.buckets[:k + 1]) for k in range(len(BUCKET_EDGES_US))]
+    assert cumulative == below and sum(h.buckets) == h.count == 12
+    assert h.buckets[0] == 3 and h.buckets[-1] == 2  # < 10 us; 20 ms and beyond
+    h.reset()
+    assert not any(h.buckets)
