@@ -167,11 +167,14 @@ class CanBus:
             self.on_bus_error(kind)
 
     # -- receive -------------------------------------------------------------------------
-    def poll(self, timeout: float) -> bool:
-        """Receive and dispatch at most one message; False if none came within `timeout`."""
+    def poll(self, timeout: float, received: Callable[[], None] | None = None) -> bool:
+        """Receive and dispatch at most one message; False if none came within `timeout`.
+        `received` runs when one came, before it is dispatched."""
         msg = self.bus.recv(timeout)
         if msg is None:
             return False
+        if received is not None:
+            received()
         self.notify(msg)
         return True
 

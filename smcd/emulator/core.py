@@ -136,7 +136,8 @@ class Emulator:
         self._flood_ids = self._unused_ids() if self.faults.by_kind["flood"] else ()
         self.stats: dict[str, int] = {"rx": 0, "tx": 0, "syncs": 0, "advances": 0,
                                       "feedback": 0, "watchdog_trips": 0, "encode_errors": 0,
-                                      "handler_errors": 0, "sync_repeats": 0}
+                                      "handler_errors": 0, "sync_repeats": 0, "stalls": 0}
+        self.stall_max_s = 0.0
         self.rejected: dict[str, int] = {}
         self.applied = (0.0,) * n  # torque applied during the last advance
         self._timed_specs = (*self.faults.by_kind["drive-fault"],
@@ -430,6 +431,25 @@ class Emulator:
             d = min(d, self.clock() + self.period)
         return d
 
+    def stalled(self, seconds: float) -> None:
+        """The endpoint woke `seconds` after its deadline: this process did not run, and the
+        commands the controller sent meanwhile wait unread in the socket. The drives'
+        watchdogs are extended by the stall (plant time in realtime, the wall-clock backstop,
+        a stack's own), so the emulator's own stall is never charged to the controller."""
+        if seconds <= 0.0:
+            return
+        self.stats["stalls"] += 1
+        if seconds > self.stall_max_s:
+            self.stall_max_s = seconds
+            log.info("emulator stalled %.1f ms (its own wake-up); the drive watchdogs wait "
+                     "as long", seconds * 1e3)
+        for d in self.drives:
+            d.last_cmd_wall += seconds
+            if not self.lockstep:
+                d.last_cmd_t += seconds
+        if self.stack is not None:
+            self.stack.stalled(seconds)
+
     # -- transmit -------------------------------------------------------------------------
     def _tx(self, frame: Frame) -> None:
         self.stats["tx"] += 1
@@ -601,7 +621,8 @@ class Emulator:
 
     # -- reporting ------------------------------------------------------------------------
     def summary(self) -> dict:
-        return {"plant_time": self.plant.t, **self.stats, "rejected": dict(self.rejected),
+        return {"plant_time": self.plant.t, **self.stats,
+                "stall_max_ms": round(self.stall_max_s * 1e3, 3), "rejected": dict(self.rejected),
                 "faults": {k: v for k, v in self.faults.counts.items() if v},
                 "drives": [{"state": d.state.name, "fault_bits": d.fault_bits}
                            for d in self.drives]}

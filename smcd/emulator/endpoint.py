@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import array
 import dataclasses
+import functools
 import logging
 import math
 import selectors
@@ -30,6 +31,7 @@ log = logging.getLogger(__name__)
 
 INTERFACES = ("socketcand", "slcan", "socketcan", "virtual")
 MAX_SLEEP = 0.02  # the loop wakes at least this often (stop flag, watchdog backstop)
+STALL_S = 0.005  # woken this much after a deadline: the emulator itself stalled (Emulator.stalled)
 
 
 class WakeLateness:
@@ -55,6 +57,14 @@ class WakeLateness:
 
         return {"count": n, "p50_us": q(0.5), "p99_us": q(0.99), "p999_us": q(0.999),
                 "max_us": round(float(xs[-1]), 1)}
+
+
+def _stalled(em: Emulator, clock: Callable[[], float], deadline: float) -> None:
+    """Woken more than STALL_S after `deadline`: this process stalled; the emulator's drive
+    watchdogs wait as long (`Emulator.stalled`)."""
+    late = clock() - deadline
+    if late > STALL_S and math.isfinite(deadline):
+        em.stalled(late)
 
 
 def _emulator(cfg: Config, send: Callable[[Frame], object], faults: Iterable[FaultSpec | str],
@@ -134,7 +144,9 @@ def _run_fd(cfg: Config, interface: str, channel: str, serve: str | None,
             now = clock()
             deadline = em.next_deadline()
             timeout = min(max(0.0, deadline - now), MAX_SLEEP)
-            for key, mask in sel.select(timeout):
+            events = sel.select(timeout)
+            _stalled(em, clock, deadline)  # before the frames that waited are read
+            for key, mask in events:
                 key.data(mask)
             now = clock()
             wake.woke(deadline, timeout, now)
@@ -165,9 +177,12 @@ def _run_bus(cfg: Config, interface: str, channel: str, faults: Iterable[FaultSp
         wake = WakeLateness()
         while not stop.is_set():
             deadline = em.next_deadline()
-            first = timeout = min(max(0.0, deadline - clock()), MAX_SLEEP)
-            while bus.poll(timeout):  # drain what is there, then do the periodic work
-                timeout = 0.0
+            first = min(max(0.0, deadline - clock()), MAX_SLEEP)
+            # drain what is there, then do the periodic work; a late wake is a stall of
+            # this process, told to the emulator before the frames that waited
+            if bus.poll(first, functools.partial(_stalled, em, clock, deadline)):
+                while bus.poll(0.0):
+                    pass
             now = clock()
             wake.woke(deadline, first, now)
             em.tick(now)

@@ -220,6 +220,43 @@ def test_realtime_watchdog_in_wall_time():
     assert r.em.drives[1].state == DriveState.FAULT
 
 
+def test_own_stall_is_not_charged_to_the_controller():
+    """The emulator process stalls 84 ms (its wake-up that late), the controller's commands
+    waiting in the socket: told the stall first, its drives' watchdogs wait as long, and the
+    commands that waited keep them enabled. Without the stall told, the same history trips."""
+    for told in (True, False):
+        r = Rig({"emulator": {"mode": "realtime", "drive_watchdog_ms": 50.0}})
+        h = r.cfg.plant.substep
+        r.arm()
+        for _ in range(20):  # 2 ms of commands every 0.1 ms tick
+            r.send(*r.ctrl.encode_torques([1.0, 1.0]))
+            r.clock.t += h
+            r.em.tick(r.clock.t)
+        r.clock.t += 0.084  # the stall: nothing runs, commands queue
+        if told:
+            r.em.stalled(0.084)
+        r.send(*r.ctrl.encode_torques([1.0, 1.0]))  # the first of those that waited
+        r.em.tick(r.clock.t)
+        states = [d.state for d in r.em.drives]
+        if told:
+            assert states == [DriveState.ENABLED] * 2
+            assert r.em.summary()["stalls"] == 1 and r.em.summary()["stall_max_ms"] == 84.0
+            assert r.em.applied == (1.0, 1.0)
+        else:
+            assert states == [DriveState.FAULT] * 2
+    # a real silence after the stall still trips, 50 ms after the extended deadline
+    r2 = Rig({"emulator": {"mode": "realtime", "drive_watchdog_ms": 50.0}})
+    r2.arm()
+    r2.send(*r2.ctrl.encode_torques([1.0, 1.0]))
+    r2.clock.t += 0.084
+    r2.em.stalled(0.084)
+    r2.em.tick(r2.clock.t)
+    assert [d.state for d in r2.em.drives] == [DriveState.ENABLED] * 2
+    r2.clock.t += 0.051
+    r2.em.tick(r2.clock.t)
+    assert [d.state for d in r2.em.drives] == [DriveState.FAULT] * 2
+
+
 def test_realtime_plant_follows_the_wall_clock():
     r = Rig({"emulator": {"mode": "realtime", "drive_watchdog_ms": 0.0}})
     r.arm()

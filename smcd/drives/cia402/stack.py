@@ -74,6 +74,16 @@ class Cia402Stack:
         self.drives[joint].inject_fault(code)
         self._states(self.core.clock())
 
+    def stalled(self, seconds: float) -> None:
+        """The emulator did not run for `seconds`: the drives' SYNC and heartbeat watchdogs
+        wait as long (a real drive would have seen the frames that wait in the socket)."""
+        for d in self.drives:
+            with d._lock:
+                if d._last_sync is not None:
+                    d._last_sync += seconds
+                if d._last_master_hb is not None:
+                    d._last_master_hb += seconds
+
     def close(self) -> None:
         for d in self.drives:
             d.close()
