@@ -57,7 +57,7 @@ class JointDrive:
     """One emulated drive's state machine and command watchdog."""
 
     __slots__ = ("joint", "state", "fault_bits", "cmd", "enable", "mode", "control_mode",
-                 "last_cmd_t", "last_cmd_wall", "limited", "starved")
+                 "last_cmd_t", "last_cmd_wall", "grace", "grace_wall", "limited", "starved")
 
     def __init__(self, joint: int, control_mode: int = -1) -> None:
         self.joint = joint
@@ -69,6 +69,7 @@ class JointDrive:
         self.control_mode = control_mode
         self.last_cmd_t = 0.0  # plant time of the last valid command
         self.last_cmd_wall = 0.0
+        self.grace = self.grace_wall = 0.0  # the emulator's own stalls since then [s]
         self.limited = False
         self.starved = False  # a non-latching watchdog tripped: zero torque until a command
 
@@ -202,11 +203,13 @@ class Emulator:
             if wd > 0.0:
                 for d in self.drives:
                     if d.state == DriveState.ENABLED and not d.starved:
-                        m = math.ceil((d.last_cmd_t + wd - plant.t) / h - 1e-9)
+                        m = math.ceil((d.last_cmd_t + wd + d.grace - plant.t) / h - 1e-9)
                         if m <= 0:
+                            extra = (f", + {d.grace * 1e3:.3f} ms of the emulator's own "
+                                     "stalls" if d.grace else "")
                             self._trip(d, "no valid torque command for "
                                        f"{wd * 1e3:g} ms of plant time (the last at "
-                                       f"{d.last_cmd_t:.6f} s)")
+                                       f"{d.last_cmd_t:.6f} s{extra})")
                         elif m < k:
                             k = m
             damping = any(d.mode == TorqueMode.DAMPING and d.state == DriveState.ENABLED
@@ -321,11 +324,13 @@ class Emulator:
         if self.behaviour.any_frame_feeds_watchdog:
             d = self.drives[j]
             d.last_cmd_t, d.last_cmd_wall = self.plant.t, now
+            d.grace = d.grace_wall = 0.0
             d.starved = False
 
     def _on_torque(self, msg: TorqueCommand, now: float) -> None:
         d = self.drives[msg.joint]
         d.last_cmd_t, d.last_cmd_wall = self.plant.t, now
+        d.grace = d.grace_wall = 0.0
         d.starved = False
         if d.state == DriveState.FAULT:
             if not self.replies:
@@ -352,6 +357,7 @@ class Emulator:
                 if self.behaviour.arm_zeroes_command:
                     d.cmd, d.mode, d.enable = 0.0, TorqueMode.TORQUE, True
                 d.last_cmd_t, d.last_cmd_wall = self.plant.t, now
+                d.grace = d.grace_wall = 0.0
         elif req == Request.DISARM:
             if d.state == DriveState.FAULT and self.behaviour.disarm_clears_fault:
                 log.info("joint %d: fault 0x%X cleared by disabling", d.joint + 1, d.fault_bits)
@@ -402,7 +408,7 @@ class Emulator:
             if ww > 0.0:
                 for d in self.drives:
                     if (d.state == DriveState.ENABLED and not d.starved
-                            and now - d.last_cmd_wall > ww):
+                            and now - d.last_cmd_wall > ww + d.grace_wall):
                         self._trip(d, f"no valid torque command for {ww * 1e3:g} ms "
                                    "of wall time (backstop)")
         else:
@@ -444,9 +450,9 @@ class Emulator:
             log.info("emulator stalled %.1f ms (its own wake-up); the drive watchdogs wait "
                      "as long", seconds * 1e3)
         for d in self.drives:
-            d.last_cmd_wall += seconds
+            d.grace_wall += seconds
             if not self.lockstep:
-                d.last_cmd_t += seconds
+                d.grace += seconds
         if self.stack is not None:
             self.stack.stalled(seconds)
 

@@ -74,10 +74,12 @@ def test_sigkilled_daemon_drive_watchdog_zeros_torque(tmp_path, profile):
     t, tau = truth["t"], truth["tau"]  # one row per plant advance: torque applied from t on
     h = run.cfg.plant.substep
     # the emulator's own account of each trip, in plant time: when, and its last command
-    trips = {int(j): (float(at), float(last)) for j, at, last in re.findall(
-        r"joint (\d) drive watchdog at plant time ([\d.]+) s: no valid torque command for "
-        r"[\d.]+ ms of plant time \(the last at ([\d.]+) s\)",
-        (tmp_path / "emulator.stderr").read_text())}
+    # (+ the emulator's own stalls after it, which the watchdog does not charge the daemon)
+    trips = {int(j): (float(at), float(last) + float(grace or 0) * 1e-3)
+             for j, at, last, grace in re.findall(
+                 r"joint (\d) drive watchdog at plant time ([\d.]+) s: no valid torque command "
+                 r"for [\d.]+ ms of plant time \(the last at ([\d.]+) s(?:, \+ ([\d.]+) ms of "
+                 r"the emulator's own stalls)?\)", (tmp_path / "emulator.stderr").read_text())}
     assert sorted(trips) == [1, 2], trips
     for j in (0, 1):
         at, last = trips[j + 1]
