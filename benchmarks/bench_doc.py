@@ -362,8 +362,8 @@ def render(res: dict) -> str:
         *[f"| {k} | {v * 100:.1f} % |" for k, v in res["busload"].items()],
         "",
         "The `fd_1M_5M` rows put the same payloads in CAN FD frames with a 5 Mbit/s data "
-        "phase: what an FD variant of a profile would cost (the shipped profiles send "
-        "classical frames).",
+        "phase: for `smcd` that is its CAN FD layout (`bus.data_bitrate`); the other "
+        "profiles send classical frames only.",
         "",
     ]
     return "\n".join(lines)

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Run the real-SocketCAN test suite (pytest -m vcan tests/vcan) against a kernel vcan0.
+# Run the real-SocketCAN test suite (pytest -m vcan tests/vcan) against a kernel vcan0 (and
+# vcan1, both CAN FD capable).
 #
 #   scripts/vcan-vm.sh [pytest args...]
 #
@@ -133,8 +134,13 @@ SECONDS=0
 trap 'echo \$rc > $(printf '%q' "$RW/rc")' EXIT
 guest_die() { echo "vcan-vm(guest): error: \$*" >&2; exit; }
 modprobe vcan || guest_die "modprobe vcan failed (kernel \$(uname -r))"
-ip link add dev vcan0 type vcan || guest_die "ip link add vcan0 failed"
-ip link set up vcan0 || guest_die "ip link set up vcan0 failed"
+# vcan0 carries CAN FD (mtu 72, CANFD_MTU) as well as classical frames; vcan1 is the second
+# bus of the several-buses test
+for dev in vcan0 vcan1; do
+    ip link add dev \$dev type vcan || guest_die "ip link add \$dev failed"
+    ip link set \$dev mtu 72 || guest_die "ip link set \$dev mtu 72 (CAN FD) failed"
+    ip link set up \$dev || guest_die "ip link set up \$dev failed"
+done
 echo "vcan-vm(guest): kernel \$(uname -r), guest uptime \$(cut -d' ' -f1 /proc/uptime)s; ip -details link show vcan0:"
 ip -details link show vcan0
 cd $(printf '%q' "$REPO") || guest_die "repo not visible in the guest"

@@ -3,16 +3,19 @@
 
 Everything else in smcd sees `protocol.Frame` objects only. `notify(msg)` is public so tests
 and log replay can feed the dispatcher without a bus. SocketCAN error frames are decoded
-into counters (bus-off, error-passive) and an optional callback.
+into counters (bus-off, error-passive) and an optional callback. An arm on several buses
+gets a `BusSet`: the same interface over one `CanBus` per bus, each frame sent on the bus
+its `Frame.bus` names and every received frame tagged with its bus's index.
 """
 
 from __future__ import annotations
 
 import logging
+import queue
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import can
@@ -23,6 +26,7 @@ from .protocol import Frame
 log = logging.getLogger(__name__)
 
 Handler = Callable[[Frame, float], None]
+BusError = Callable[[str, str], None]  # (kind, bus name)
 
 # linux/can/error.h
 CAN_ERR_CRTL = 0x004
@@ -81,15 +85,16 @@ def open_bus(cfg: Any, filters: list[dict] | None = None, **extra: Any) -> can.B
 
 
 def to_message(frame: Frame) -> can.Message:
+    """An FD frame goes out with bit-rate switching (the data phase at `data_bitrate`)."""
     return can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
                        is_extended_id=frame.is_extended_id, is_fd=frame.is_fd,
-                       is_remote_frame=frame.is_remote_frame,
+                       bitrate_switch=frame.is_fd, is_remote_frame=frame.is_remote_frame,
                        dlc=len(frame.data) if not frame.is_remote_frame else 8)
 
 
-def to_frame(msg: can.Message) -> Frame:
+def to_frame(msg: can.Message, bus: int = 0) -> Frame:
     return Frame(msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_fd,
-                 msg.is_remote_frame)
+                 msg.is_remote_frame, bus)
 
 
 class CanBus:
@@ -99,13 +104,14 @@ class CanBus:
     quick. `on_message` observers (recorders) see every frame, rx and tx.
     """
 
-    def __init__(self, bus: can.BusABC, name: str = "can0") -> None:
+    def __init__(self, bus: can.BusABC, name: str = "can0", index: int = 0) -> None:
         self.bus = bus
         self.name = name
+        self.index = index  # `Frame.bus` of what it receives (its place in a `BusSet`)
         self._handlers: dict[int, list[Handler]] = {}
         self._any: list[Handler] = []
         self.observers: list[Callable[[can.Message, bool], None]] = []
-        self.on_bus_error: Callable[[str], None] | None = None
+        self.on_bus_error: BusError | None = None
         self.rx = self.tx = self.tx_failures = self.consecutive_tx_failures = 0
         self.error_frames = self.bus_off = self.error_passive = 0
         self.handler_errors = 0
@@ -138,7 +144,7 @@ class CanBus:
         if msg.is_error_frame:
             self._error_frame(msg)
             return
-        frame = to_frame(msg)
+        frame = to_frame(msg, self.index)
         ts = msg.timestamp
         for h in self._handlers.get(frame.arbitration_id, ()):
             self._call(h, frame, ts)
@@ -164,7 +170,7 @@ class CanBus:
             self.error_passive += 1
             kind = "error-passive"
         if kind and self.on_bus_error is not None:
-            self.on_bus_error(kind)
+            self.on_bus_error(kind, self.name)
 
     # -- receive -------------------------------------------------------------------------
     def poll(self, timeout: float, received: Callable[[], None] | None = None) -> bool:
@@ -232,3 +238,176 @@ class CanBus:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class BusSet:
+    """The buses of one arm behind `CanBus`'s interface (what the daemon, the recorder and
+    the emulator use): `send` puts each frame on the bus its `Frame.bus` names; one reader
+    thread per bus queues what it receives, and `poll` (or `start`'s dispatcher thread)
+    dispatches it, tagged with its bus, on one thread in arrival order. Handlers and
+    observers subscribe on every bus; `parts` are the buses in order (each its own counters
+    and name). A bus's failure is the set's: a dead reader makes `receiver_alive` False and
+    `poll` raise, and `consecutive_tx_failures` is the worst bus's."""
+
+    def __init__(self, parts: Sequence[CanBus]) -> None:
+        if not parts:
+            raise ValueError("a bus set needs at least one bus")
+        self.parts = tuple(parts)
+        for k, p in enumerate(self.parts):
+            p.index = k
+        self.name = "+".join(p.name for p in self.parts)
+        self.observers: _Observers = _Observers(self.parts)
+        self._queue: queue.SimpleQueue[tuple[int, can.Message]] = queue.SimpleQueue()
+        self._readers: list[threading.Thread] = []
+        self._dispatcher: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.receiver_error: BaseException | None = None
+        self._on_bus_error: BusError | None = None
+
+    # -- the CanBus interface ----------------------------------------------------------
+    def subscribe(self, arbitration_ids: Iterable[int] | None, handler: Handler) -> None:
+        ids = None if arbitration_ids is None else tuple(arbitration_ids)
+        for p in self.parts:
+            p.subscribe(ids, handler)
+
+    def unsubscribe(self, handler: Handler) -> None:
+        for p in self.parts:
+            p.unsubscribe(handler)
+
+    @property
+    def on_bus_error(self) -> BusError | None:
+        return self._on_bus_error
+
+    @on_bus_error.setter
+    def on_bus_error(self, cb: BusError | None) -> None:
+        self._on_bus_error = cb
+        for p in self.parts:
+            p.on_bus_error = cb
+
+    def send(self, frame: Frame) -> bool:
+        return self.parts[frame.bus].send(frame)
+
+    def notify(self, msg: can.Message, bus: int = 0) -> None:
+        self.parts[bus].notify(msg)
+
+    def _read(self, part: CanBus) -> None:
+        put, recv, k = self._queue.put, part.bus.recv, part.index
+        try:
+            while not self._stop.is_set():
+                msg = recv(0.05)
+                if msg is not None:
+                    put((k, msg))
+        except Exception as err:  # the daemon turns a dead reader into a FAULT
+            if not self._stop.is_set():
+                self.receiver_error = err
+                log.exception("receive thread on %s died", part.name)
+
+    def _start_readers(self) -> None:
+        if self._readers:
+            return
+        for p in self.parts:
+            t = threading.Thread(target=self._read, args=(p,), name=f"rx-{p.name}",
+                                 daemon=True)
+            self._readers.append(t)
+            t.start()
+
+    def poll(self, timeout: float, received: Callable[[], None] | None = None) -> bool:
+        """Dispatch at most one received message (from any bus); False if none came within
+        `timeout`. Raises the reader's error once a reader died."""
+        self._start_readers()
+        try:
+            k, msg = self._queue.get(timeout=timeout) if timeout > 0 else \
+                self._queue.get_nowait()
+        except queue.Empty:
+            if self.receiver_error is not None:
+                raise self.receiver_error from None
+            return False
+        if received is not None:
+            received()
+        self.parts[k].notify(msg)
+        return True
+
+    def start(self) -> None:
+        """Dispatch on a thread of its own until `close()`."""
+        if self._dispatcher is not None:
+            return
+        self._start_readers()
+        self._dispatcher = threading.Thread(target=self._dispatch, name="rx-dispatch",
+                                            daemon=True)
+        self._dispatcher.start()
+
+    def _dispatch(self) -> None:
+        try:
+            while not self._stop.is_set():
+                self.poll(0.05)
+        except Exception as err:
+            if not self._stop.is_set():
+                self.receiver_error = err
+
+    @property
+    def receiver_alive(self) -> bool:
+        threads = self._readers + ([self._dispatcher] if self._dispatcher else [])
+        return bool(threads) and all(t.is_alive() for t in threads)
+
+    def _sum(self, what: str) -> int:
+        return sum(getattr(p, what) for p in self.parts)
+
+    rx = property(lambda self: self._sum("rx"))
+    tx = property(lambda self: self._sum("tx"))
+    tx_failures = property(lambda self: self._sum("tx_failures"))
+    error_frames = property(lambda self: self._sum("error_frames"))
+    bus_off = property(lambda self: self._sum("bus_off"))
+    error_passive = property(lambda self: self._sum("error_passive"))
+    handler_errors = property(lambda self: self._sum("handler_errors"))
+    consecutive_tx_failures = property(
+        lambda self: max(p.consecutive_tx_failures for p in self.parts))
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in (*self._readers, self._dispatcher):
+            if t is not None:
+                t.join(timeout=2.0)
+        self._readers, self._dispatcher = [], None
+        for p in self.parts:
+            p.close()
+
+    def __enter__(self) -> BusSet:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class _Observers(list):
+    """`BusSet.observers`: an observer appended here watches every bus (one that needs to
+    know which bus appends to each of `BusSet.parts` instead, as the daemon's recording
+    does)."""
+
+    def __init__(self, parts: Sequence[CanBus]) -> None:
+        super().__init__()
+        self._parts = parts
+
+    def append(self, obs: Callable[[can.Message, bool], None]) -> None:
+        super().append(obs)
+        for p in self._parts:
+            p.observers.append(obs)
+
+
+def open_buses(cfgs: Sequence[Any], filters: Sequence[list[dict] | None],
+               names: Sequence[str]) -> CanBus | BusSet:
+    """Open every bus of an arm (a `CanBus` for one, a `BusSet` for several), or raise
+    `InitError` naming the bus that failed (the ones already open are closed again)."""
+    opened: list[CanBus] = []
+    try:
+        for k, (c, f, n) in enumerate(zip(cfgs, filters, names, strict=True)):
+            try:
+                opened.append(CanBus(open_bus(c, f), name=n, index=k))
+            except InitError as err:
+                if len(cfgs) == 1:
+                    raise
+                raise InitError(f"bus {n}: {err}") from err
+    except BaseException:
+        for p in opened:
+            p.close()
+        raise
+    return opened[0] if len(opened) == 1 else BusSet(opened)

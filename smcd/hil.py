@@ -230,10 +230,12 @@ class Hil:
         """Start `smcd emulate --json` on the bus and wait for its ready line; writes
         `bus.yaml` for the other children."""
         args = ["emulate", "--config", str(self.config_path), *self._preset(), "--json"]
+        several = bool(self.base.get("buses"))  # the buses' channels come from the config
+        channel = [] if several else ["--channel", self.channel or "vcan0"]
         if self.interface == "socketcand":
-            args += ["--serve", "127.0.0.1:0", "--channel", self.channel or "vcan0"]
+            args += ["--serve", "127.0.0.1:0", *channel]
         elif self.interface == "socketcan":
-            args += ["--interface", "socketcan", "--channel", self.channel or "vcan0"]
+            args += ["--interface", "socketcan", *channel]
         else:
             args += ["--interface", "slcan"]
         if mode:
@@ -260,9 +262,12 @@ class Hil:
             if pty is None:
                 raise ChildFailed(child, f"ready line without a pty: {m.group(0)!r}")
             bus = {"interface": "slcan", "channel": pty.group(1)}
+        over: dict[str, Any] = {"bus": bus}
+        if several:  # every bus on the same transport, each on its own channel
+            del bus["channel"]
+            over["buses"] = [{**b, **bus} for b in self.base["buses"]]
         self.bus = bus
-        self.bus_config_path = self._write(
-            "bus.yaml", deep_merge(self.base, {"bus": bus}))
+        self.bus_config_path = self._write("bus.yaml", deep_merge(self.base, over))
         return child
 
     def start_recorder(self, output: str | Path, *, wait: bool = True) -> Child:
@@ -479,14 +484,16 @@ def torque_traffic(recording: Any, cfg: Any) -> TorqueTraffic:
     from .protocol import DecodeError, Frame, TorqueCommand
 
     drive = factory.drive_profile(cfg)
+    names = [p.name for p in factory.bus_parts(cfg)]  # a recording's channel per bus
     t, j, tau, en = [], [], [], []
     bad = 0
-    for frames in recording.frames.values():
+    for channel, frames in recording.frames.items():
+        bus = names.index(channel) if channel in names else 0
         for row in frames:
             if row["is_error_frame"] or row["is_remote_frame"]:
                 continue
             f = Frame(int(row["arbitration_id"]), bytes(row["data"][: row["dlc"]]),
-                      bool(row["is_extended_id"]), bool(row["is_fd"]))
+                      bool(row["is_extended_id"]), bool(row["is_fd"]), False, bus)
             try:
                 msg = drive.decode(f)
             except DecodeError as err:

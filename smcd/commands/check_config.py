@@ -18,9 +18,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..config import load_config
-    from ..config.checks import bus_load_line
+    from ..config.checks import bus_load_lines
 
     cfg = load_config(args.file, preset=args.preset)  # every check `run` and `emulate` make
-    _, line = bus_load_line(cfg)
-    print(f"{args.file}: valid; {line} (limit {cfg.bus.max_load * 100:g} %)", file=sys.stdout)
+    lines = [f"{line} (limit {part.section.max_load * 100:g} %)"
+             for part, _, line in bus_load_lines(cfg)]
+    if len(lines) == 1:
+        print(f"{args.file}: valid; {lines[0]}", file=sys.stdout)
+    else:
+        print(f"{args.file}: valid; {len(lines)} buses", file=sys.stdout)
+        for line in lines:
+            print(f"  {line}", file=sys.stdout)
     return 0

@@ -49,14 +49,14 @@ def _say(text: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..config import load_config
+    from ..config import factory, load_config
     from ..emulator import parse_faults
     from ..hil import ChildFailed, Hil
 
     if not args.duration > 0:
         raise ConfigError("--duration", f"must be > 0 s, got {args.duration}")
     cfg = load_config(args.config, preset=args.preset)  # exit 2 here, before any process
-    parse_faults(args.fault, len(cfg.bus.joints), "--fault")
+    parse_faults(args.fault, len(cfg.bus.joints), "--fault", factory.bus_joints(cfg))
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     daemon_mcap, bus_mcap, truth = out / "daemon.mcap", out / "bus.mcap", out / "truth.npz"

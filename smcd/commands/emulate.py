@@ -48,6 +48,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
+    from ..config import factory
     from ..emulator import parse_faults, run_emulator
     from .common import print_json
 
@@ -60,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         changes["seed"] = args.seed
     if changes:
         cfg = dataclasses.replace(cfg, emulator=dataclasses.replace(e, **changes))
-    faults = parse_faults(args.fault, len(cfg.bus.joints), "--fault")
+    faults = parse_faults(args.fault, len(cfg.bus.joints), "--fault", factory.bus_joints(cfg))
     interface = args.interface or ("socketcand" if args.serve else None)
     truth: Any = args.truth
     live = None

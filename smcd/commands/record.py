@@ -41,15 +41,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def with_bus_overrides(cfg: Any, *, interface: str | None = None, channel: str | None = None,
                        host: str | None = None, port: int | None = None) -> Any:
-    """`cfg` with the interface flags applied to `bus`, validated by the same loader."""
+    """`cfg` with the interface flags applied to `bus` (and the interface, host and port to
+    every one of `buses`), validated by the same loader."""
     from ..config.loader import build_config
 
     over = {k: v for k, v in (("interface", interface), ("channel", channel), ("host", host),
                                 ("port", port)) if v is not None}
     if not over:
         return cfg
+    if channel is not None and cfg.buses:
+        raise ConfigError("--channel", f"the config has {len(cfg.buses) + 1} buses: their "
+                          "channels come from it")
     data = dataclasses.asdict(cfg)
     data["bus"].update(over)
+    for b in data["buses"]:
+        b.update({k: v for k, v in over.items() if k != "channel"})
     return build_config(data)
 
 
@@ -83,10 +89,13 @@ def record(cfg: Any, output: Path, *, stop: threading.Event, duration: float | N
            bus: Any = None, on_start: Any = None) -> RecordSummary:
     """Record until `stop` is set, `duration` passes or the receiver dies.
 
-    `bus` is an open `can.BusABC` (tests); otherwise `cfg.bus` is opened (InitError if it
-    cannot be). `on_start(text)` gets the start line once frames are being received.
+    `bus` is an open `can.BusABC` (tests); otherwise every bus of the config is opened
+    (InitError naming the one that cannot be), each recorded on a channel of its name.
+    `on_start(text)` gets the start line once frames are being received.
     """
-    from ..bus import CanBus, open_bus
+    import functools
+
+    from ..bus import CanBus, open_buses
     from ..config import factory
     from ..recorder import RecorderThread
     from ..recorder import schemas as sc
@@ -97,8 +106,10 @@ def record(cfg: Any, output: Path, *, stop: threading.Event, duration: float | N
     names = tuple(j.name for j in cfg.controller.law.joints)
     if len(names) != controller.n_joints:
         names = ()
-    raw_bus = bus if bus is not None else open_bus(cfg.bus)
-    can_bus = CanBus(raw_bus, name=cfg.bus.channel)
+    parts = factory.bus_parts(cfg)
+    can_bus = (CanBus(bus, name=cfg.bus.channel) if bus is not None else
+               open_buses([p.section for p in parts], [None] * len(parts),
+                          [p.name for p in parts] if len(parts) > 1 else [cfg.bus.channel]))
     try:
         rec = RecorderThread(output, joint_names=names or tuple(
             f"joint{i + 1}" for i in range(controller.n_joints)), profile="smcd")
@@ -115,17 +126,20 @@ def record(cfg: Any, output: Path, *, stop: threading.Event, duration: float | N
     if dbc is not None:
         w.add_dbc(dbc([j.node_id for j in cfg.bus.joints]))
     sniffer = Sniffer(rec, cfg.bus.channel, controller, drive, rec.writer.joint_names)
-    can_bus.observers.append(sniffer.raw)
+    for part in getattr(can_bus, "parts", (can_bus,)):
+        part.observers.append(functools.partial(sniffer.raw, bus_name=part.name))
     can_bus.subscribe(None, sniffer.decode)
     rec.start()
     t0 = time.monotonic()
     deadline = None if duration is None else t0 + duration
     can_bus.start()
     b = cfg.bus
-    where = f"{b.host}:{b.port} ({b.channel})" if b.interface == "socketcand" else b.channel
+    wheres = [f"{p.section.host}:{p.section.port} ({p.section.channel})"
+              if p.section.interface == "socketcand" else p.section.channel for p in parts]
     if on_start is not None:
-        on_start(f"recording {b.interface} {where} (profile {b.profile}) to {output}"
-                 + (f" for {duration:g} s" if duration is not None else "; Ctrl-C to stop"))
+        on_start(f"recording {b.interface} {', '.join(wheres)} (profile {b.profile}) to "
+                 f"{output}" + (f" for {duration:g} s" if duration is not None
+                                else "; Ctrl-C to stop"))
     try:
         while not stop.is_set():
             if not can_bus.receiver_alive:

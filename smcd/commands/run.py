@@ -44,7 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..bus import CanBus, open_bus
+    from ..bus import open_buses
     from ..config import factory, load_config
     from ..daemon import Daemon, default_socket_path
     from ..daemon.control import check_socket_path, prepare_socket_dir
@@ -69,7 +69,10 @@ def run(args: argparse.Namespace) -> int:
         prepare_socket_dir(sock)
     profile = factory.controller_profile(cfg)
     live_at, metrics_at = listen_address(cfg.live, "live"), listen_address(cfg.metrics, "metrics")
-    bus = CanBus(open_bus(cfg.bus, profile.can_filters()), name=cfg.bus.channel)
+    parts = factory.bus_parts(cfg)
+    roles = getattr(profile, "parts", (profile,))  # a bus group: one role per bus
+    bus = open_buses([p.section for p in parts], [r.can_filters() for r in roles],
+                     [p.name for p in parts] if len(parts) > 1 else [cfg.bus.channel])
     recorder = live = metrics = None
     try:
         if record:

@@ -39,7 +39,6 @@ _TRAJECTORY_READS = {"paper": (), "sines": ("offsets", "sines"), "hold": ("q",),
 
 def _shape(cfg: Config) -> int:
     """Per-joint lengths and the sections' structure; returns the number of joints."""
-    from ..protocol import PROFILES
 
     n = len(cfg.controller.law.joints)
     if n < 1:
@@ -62,16 +61,10 @@ def _shape(cfg: Config) -> int:
                 raise ConfigError(f"plant.disturbance[{i}].{name}", f"expected {n} values")
     if len(cfg.bus.joints) != n:
         raise ConfigError("bus.joints", f"expected {n} entries, one per joint")
-    ids = [j.node_id for j in cfg.bus.joints]
-    if len(set(ids)) != len(ids):
-        raise ConfigError("bus.joints", f"node ids must be unique, got {ids}")
-    max_node = PROFILES[cfg.bus.profile].max_node_id
     for i, jb in enumerate(cfg.bus.joints):
         if jb.direction not in (1, -1):
             raise ConfigError(f"bus.joints[{i}].direction", "must be 1 or -1")
-        if jb.node_id > max_node:
-            raise ConfigError(f"bus.joints[{i}].node_id",
-                              f"the {cfg.bus.profile} profile allows 0..{max_node}")
+    _buses(cfg)
     t = cfg.trajectory
     if t.kind == "paper" and n != 2:
         raise ConfigError("trajectory.kind", f"the paper's trajectory (eq 28) has 2 joints, "
@@ -81,6 +74,59 @@ def _shape(cfg: Config) -> int:
         if len(value) != n:
             raise ConfigError(f"trajectory.{name}", f"expected {n} entries")
     return n
+
+
+# the transports that carry CAN FD through python-can (socketcand's client sends classical
+# frames only: its `< send >` has no FD flag)
+FD_INTERFACES = ("socketcan", "virtual", "slcan")
+
+
+def _buses(cfg: Config) -> None:
+    """The buses' names, each joint's bus, node ids per bus, one profile, CAN FD."""
+    from ..protocol import PROFILES
+
+    links = (cfg.bus, *cfg.buses)
+    names = [b.bus_name for b in links]
+    for k, name in enumerate(names[1:], 1):
+        if name in names[:k]:
+            raise ConfigError(f"buses[{k - 1}].name", f"{name!r} names two buses (a bus's "
+                              "name is its channel unless `name` is set)")
+    for i, jb in enumerate(cfg.bus.joints):
+        if jb.bus is not None and jb.bus not in names:
+            raise ConfigError(f"bus.joints[{i}].bus", f"{jb.bus!r} names no bus; the buses "
+                              f"are {', '.join(names)}")
+    profile = cfg.bus.profile
+    entry = PROFILES[profile]
+    if cfg.buses and (entry.startup is not None or entry.stack is not None):
+        raise ConfigError("buses", f"profile {profile} runs on one bus: its start-up and its "
+                          "emulated drives are one bus's (several buses: smcd, odrive, mit)")
+    for part in factory.bus_parts(cfg):
+        b, key = part.section, part.key
+        if b.profile != profile:
+            raise ConfigError(f"{key}.profile", f"every bus speaks bus.profile ({profile}); "
+                              f"{b.profile} on {part.name} is not supported")
+        if not part.joints:
+            raise ConfigError(key, f"no joint is on bus {part.name}: name it in "
+                              "bus.joints[].bus, or remove the bus")
+        ids = [j.node_id for j in b.joints]
+        if len(set(ids)) != len(ids):
+            raise ConfigError("bus.joints", f"node ids on bus {part.name} must be unique, "
+                              f"got {ids}")
+        for i, jb in zip(part.joints, b.joints):
+            if jb.node_id > entry.max_node_id:
+                raise ConfigError(f"bus.joints[{i}].node_id",
+                                  f"the {profile} profile allows 0..{entry.max_node_id}")
+        if b.data_bitrate is not None:
+            if b.interface not in FD_INTERFACES:
+                raise ConfigError(f"{key}.data_bitrate", f"CAN FD does not pass {b.interface} "
+                                  "(python-can's socketcand client sends classical frames "
+                                  f"only); use one of {', '.join(FD_INTERFACES)}")
+            if not entry.fd:
+                raise ConfigError(f"{key}.data_bitrate", f"profile {profile} has no CAN FD "
+                                  "layout (smcd has: docs/protocol.md)")
+            if b.data_bitrate < b.bitrate:
+                raise ConfigError(f"{key}.data_bitrate", f"{b.data_bitrate} is below the "
+                                  f"nominal bitrate {b.bitrate}")
 
 
 def _models(cfg: Config, n: int) -> None:
@@ -119,7 +165,7 @@ def _emulator(cfg: Config, n: int) -> None:
     if e.faults:
         from ..emulator.faults import parse_faults  # the emulator's own parser
 
-        parse_faults(e.faults, n, "emulator.faults")
+        parse_faults(e.faults, n, "emulator.faults", factory.bus_joints(cfg))
 
 
 def _observe(cfg: Config) -> None:
@@ -163,24 +209,37 @@ def _torque_encodable(cfg: Config) -> None:
                               f"torque command can encode ({most:g} N m)")
 
 
+def bus_load_lines(cfg: Config) -> list[tuple[Any, Any, str]]:
+    """Each bus's load of one control cycle at the configured rate and its one-line summary,
+    as (`factory.BusPart`, load, line)."""
+    out = []
+    several = bool(cfg.buses)
+    for part, load in factory.bus_loads(cfg):
+        b = part.section
+        fd = f", FD data {b.data_bitrate / 1e6:g} Mbit/s" if b.data_bitrate else ""
+        on = f"bus {part.name}: " if several else ""
+        line = (f"{on}bus load {load.load * 100:.1f} % ({load.frames_per_second:.0f} "
+                f"frames/s, {load.bits_per_cycle} bits per cycle) for profile {b.profile}, "
+                f"{len(b.joints)} joint{'s' if len(b.joints) != 1 else ''} at "
+                f"{1.0 / cfg.controller.period:g} Hz on "
+                f"{b.bitrate / 1e6:g} Mbit/s{fd}")
+        out.append((part, load, line))
+    return out
+
+
 def bus_load_line(cfg: Config) -> tuple[Any, str]:
-    """The bus load of one control cycle at the configured rate and its one-line summary."""
-    load = factory.bus_load(cfg)
-    b = cfg.bus
-    fd = f", FD data {b.data_bitrate / 1e6:g} Mbit/s" if b.data_bitrate else ""
-    line = (f"bus load {load.load * 100:.1f} % ({load.frames_per_second:.0f} frames/s, "
-            f"{load.bits_per_cycle} bits per cycle) for profile {b.profile}, "
-            f"{len(b.joints)} joints at {1.0 / cfg.controller.period:g} Hz on "
-            f"{b.bitrate / 1e6:g} Mbit/s{fd}")
+    """The first bus's load and its line (`bus_load_lines`: every bus's)."""
+    _, load, line = bus_load_lines(cfg)[0]
     return load, line
 
 
 def _bus_load(cfg: Config) -> None:
-    load, line = bus_load_line(cfg)
-    if load.load > cfg.bus.max_load:
-        raise ConfigError("bus.max_load", f"{line}, above the limit of "
-                          f"{cfg.bus.max_load * 100:g} %: lower the rate, use fewer joints "
-                          "per bus, or a faster bus")
+    for part, load, line in bus_load_lines(cfg):
+        limit = part.section.max_load
+        if load.load > limit:
+            raise ConfigError(f"{part.key}.max_load", f"{line}, above the limit of "
+                              f"{limit * 100:g} %: lower the rate, use fewer joints per bus, "
+                              "more buses, or a faster bus")
 
 
 # -- the reference ---------------------------------------------------------------------------

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from typing import Any, NamedTuple
 
 from ..control import disturbance as dist
 from ..control import trajectory as traj
@@ -12,7 +14,7 @@ from ..control.law import Law
 from ..control.model import ArmModel
 from ..control.plant import Plant
 from ..errors import ConfigError
-from .schema import Config, DisturbanceTerm, ModelCfg, TrajectoryCfg
+from .schema import BusCfg, Config, DisturbanceTerm, LinkCfg, ModelCfg, TrajectoryCfg
 
 
 def nominal_model(cfg: Config) -> ArmModel:
@@ -102,27 +104,66 @@ def controller(cfg: Config, ref=None) -> Controller:
                        position_std=c.estimator.position_std)
 
 
-def mappings(cfg: Config):
+def mappings(joints):
+    """The joint <-> motor mappings of `bus.joints` entries."""
     from ..protocol import JointMapping
 
-    return [JointMapping(j.gear_ratio, j.direction, j.zero_offset) for j in cfg.bus.joints]
+    return [JointMapping(j.gear_ratio, j.direction, j.zero_offset) for j in joints]
 
 
-def _profile_args(cfg: Config) -> tuple[str, list[int], list | None, dict]:
+class BusPart(NamedTuple):
+    """One bus of the arm: its position in the bus list (`Frame.bus`), name, config key, its
+    section with its own joints, and those joints' places in the arm's joint order."""
+
+    position: int
+    name: str
+    key: str  # "bus" or "buses[k]"
+    section: BusCfg  # the bus's keys and its joints (a `buses` entry: those naming it)
+    joints: tuple[int, ...]
+
+
+def bus_parts(cfg: Config) -> tuple[BusPart, ...]:
+    """Every bus of the arm in order: `bus`, then `buses` (the loader checks the names)."""
+    links = (cfg.bus, *cfg.buses)
+    first = cfg.bus.bus_name
+    out = []
+    for k, link in enumerate(links):
+        name = link.bus_name
+        idx = tuple(i for i, j in enumerate(cfg.bus.joints) if (j.bus or first) == name)
+        keys = {f.name: getattr(link, f.name) for f in dataclasses.fields(LinkCfg)}
+        section = BusCfg(**keys, joints=tuple(cfg.bus.joints[i] for i in idx))
+        out.append(BusPart(k, name, "bus" if k == 0 else f"buses[{k - 1}]", section, idx))
+    return tuple(out)
+
+
+def bus_joints(cfg: Config) -> dict[str, tuple[int, ...]]:
+    """Each bus's name -> its joints (0-based), for faults addressed to a bus."""
+    return {p.name: p.joints for p in bus_parts(cfg)}
+
+
+def _profile_args(b: BusCfg) -> tuple[str, list[int], list | None, dict]:
     from ..protocol.registry import PROFILES, profile_options
 
-    b = cfg.bus
     ids = [j.node_id for j in b.joints]
-    maps = mappings(cfg) if PROFILES[b.profile].uses_mappings else None
+    maps = mappings(b.joints) if PROFILES[b.profile].uses_mappings else None
     return b.profile, ids, maps, profile_options(b.profile, b)
 
 
 def controller_profile(cfg: Config):
-    """The controller (daemon) role of the configured profile."""
+    """The controller (daemon) role of the configured profile (on several buses: a bus group
+    of one role per bus)."""
     from ..protocol import make_controller
+    from ..protocol.group import BusGroupController
 
-    name, ids, maps, opts = _profile_args(cfg)
-    return make_controller(name, ids, maps, answer_window=answer_window(cfg), **opts)
+    window = answer_window(cfg)
+    parts = bus_parts(cfg)
+    roles = []
+    for part in parts:
+        name, ids, maps, opts = _profile_args(part.section)
+        roles.append(make_controller(name, ids, maps, answer_window=window, **opts))
+    if len(parts) == 1:
+        return roles[0]
+    return BusGroupController(roles, [p.joints for p in parts], [p.name for p in parts])
 
 
 def answer_window(cfg: Config) -> int:
@@ -133,19 +174,31 @@ def answer_window(cfg: Config) -> int:
 
 
 def drive_profile(cfg: Config):
-    """The drive (emulator) role of the configured profile."""
+    """The drive (emulator) role of the configured profile (on several buses: a group)."""
     from ..protocol import make_drive
+    from ..protocol.group import BusGroupDrive
 
-    name, ids, maps, opts = _profile_args(cfg)
-    return make_drive(name, ids, maps, **opts)
+    parts = bus_parts(cfg)
+    roles = []
+    for part in parts:
+        name, ids, maps, opts = _profile_args(part.section)
+        roles.append(make_drive(name, ids, maps, **opts))
+    if len(parts) == 1:
+        return roles[0]
+    return BusGroupDrive(roles, [p.joints for p in parts], [p.name for p in parts])
 
 
 def drive_behaviour(cfg: Config, drive=None):
     """What the configured profile's emulated drive does (on `drive`, its drive role, or a
     new one)."""
+    from ..protocol.group import BusGroupBehaviour, BusGroupDrive
     from ..protocol.registry import make_behaviour
 
-    return make_behaviour(cfg.bus.profile, drive if drive is not None else drive_profile(cfg))
+    drive = drive if drive is not None else drive_profile(cfg)
+    if isinstance(drive, BusGroupDrive):
+        return BusGroupBehaviour(drive, [make_behaviour(cfg.bus.profile, d)
+                                         for d in drive.parts])
+    return make_behaviour(cfg.bus.profile, drive)
 
 
 def _plugin(ref: str | None):
@@ -173,12 +226,21 @@ def drive_stack(cfg: Config):
     return _plugin(PROFILES[cfg.bus.profile].stack)
 
 
-def bus_load(cfg: Config):
-    """Bus load of one control cycle at the configured rate (stuff bits included)."""
+def bus_loads(cfg: Config) -> list[tuple[BusPart, Any]]:
+    """Each bus's load of one control cycle at the configured rate (stuff bits included)."""
     from ..protocol import profile_load
+    from ..protocol.group import BusGroupController
 
-    return profile_load(controller_profile(cfg), 1.0 / cfg.controller.period, cfg.bus.bitrate,
-                        cfg.bus.data_bitrate)
+    ctrl = controller_profile(cfg)
+    roles = ctrl.parts if isinstance(ctrl, BusGroupController) else (ctrl,)
+    rate = 1.0 / cfg.controller.period
+    return [(p, profile_load(r, rate, p.section.bitrate, p.section.data_bitrate))
+            for p, r in zip(bus_parts(cfg), roles, strict=True)]
+
+
+def bus_load(cfg: Config):
+    """The first bus's load (`bus_loads` for every bus)."""
+    return bus_loads(cfg)[0][1]
 
 
 def plant(cfg: Config) -> Plant:

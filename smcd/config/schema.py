@@ -195,6 +195,9 @@ class JointBusCfg:
     zero_offset: float = field(default=0.0, metadata=spec(doc="joint angle at motor 0 [rad]"))
     mit_model: str | None = field(default=None, metadata=spec(
         choices=MIT_MODELS, doc="mit: this joint's actuator model; null: `bus.mit.model`"))
+    bus: str | None = field(default=None, metadata=spec(
+        doc="the name of the bus this joint's drive is on: `bus.name` or one of "
+            "`buses[].name`; null: the first bus, `bus`"))
 
 
 def _mit_max(what: str) -> dict:
@@ -256,9 +259,13 @@ class Cia402BusCfg:
 
 
 @dataclass(frozen=True)
-class BusCfg:
-    """The CAN bus and the drive profile spoken on it (docs/protocol.md)."""
+class LinkCfg:
+    """One CAN bus and the drive profile spoken on it (docs/protocol.md); an entry of
+    `buses` (a further bus of the same arm: its joints name it in `bus.joints[].bus`)."""
 
+    name: str | None = field(default=None, metadata=spec(
+        doc="the bus's name (what `bus.joints[].bus`, the emulator's faults and the "
+            "recording's channels call it); null: its channel"))
     interface: str = field(default="socketcand", metadata=spec(
         choices=("socketcan", "socketcand", "slcan", "serial", "virtual"),
         doc="python-can interface"))
@@ -273,7 +280,9 @@ class BusCfg:
                                                           doc="nominal bit rate [bit/s]"))
     data_bitrate: int | None = field(default=None, metadata=spec(
         10_000, 8_000_000, lo_open=False, hi_open=False,
-        doc="CAN FD data bit rate [bit/s]; null for classical CAN"))
+        doc="CAN FD data bit rate [bit/s] (the smcd profile's CAN FD layout, with bit-rate "
+            "switching; on socketcan, virtual or slcan, not socketcand); null for classical "
+            "CAN"))
     tty_baudrate: int = field(default=115200, metadata=spec(
         1200, None, lo_open=False, doc="slcan/serial adapter baud rate"))
     profile: str = field(default="smcd", metadata=spec(choices=tuple(PROFILES),
@@ -282,12 +291,25 @@ class BusCfg:
                                                               doc="ODrive firmware line"))
     mit: MitBusCfg = field(default_factory=MitBusCfg)
     cia402: Cia402BusCfg = field(default_factory=Cia402BusCfg)
+    max_load: float = field(default=0.7, metadata=spec(0.0, 1.0, hi_open=False,
+                                                       doc="reject configs whose load on this "
+                                                           "bus at the control rate exceeds "
+                                                           "this"))
+
+    @property
+    def bus_name(self) -> str:
+        return self.name or self.channel
+
+
+@dataclass(frozen=True)
+class BusCfg(LinkCfg):
+    """The (first) CAN bus, the drive profile spoken on it, and every joint's drive
+    (docs/protocol.md)."""
+
     joints: tuple[JointBusCfg, ...] = field(
         default=(JointBusCfg(node_id=1), JointBusCfg(node_id=2)),
-        metadata=spec(doc="one entry per joint, in joint order"))
-    max_load: float = field(default=0.7, metadata=spec(0.0, 1.0, hi_open=False,
-                                                       doc="reject configs whose bus load at "
-                                                           "the control rate exceeds this"))
+        metadata=spec(doc="one entry per joint of the arm, in joint order, each naming its "
+                          "bus (`bus`: null for this one)"))
 
 
 @dataclass(frozen=True)
@@ -305,6 +327,10 @@ class Config:
     trajectory: TrajectoryCfg = field(default_factory=TrajectoryCfg)
     sim: SimCfg = field(default_factory=SimCfg)
     bus: BusCfg = field(default_factory=BusCfg)
+    buses: tuple[LinkCfg, ...] = field(default=(), metadata=spec(
+        doc="further CAN buses of the same arm, each with the keys of `bus` but `joints` "
+            "and its own `name` (docs/protocol.md, \"Several buses\"): one control cycle "
+            "spans them all"))
     daemon: DaemonCfg = field(default_factory=DaemonCfg)
     recording: RecordingCfg = field(default_factory=RecordingCfg)
     emulator: EmulatorCfg = field(default_factory=EmulatorCfg)

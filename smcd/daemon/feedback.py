@@ -198,13 +198,13 @@ class FeedbackStore:
             log.warning("%s (daemon.on_second_source: warn; counted from now on)", err)
         self.second_seen += 1
 
-    def on_bus_error(self, kind: str, supervised: bool) -> None:
+    def on_bus_error(self, kind: str, bus: str, supervised: bool) -> None:
         if not supervised or self.async_fault:
             return
         if kind == "bus-off":
-            self.async_fault = (Fault.BUS_OFF, "error frame: bus-off")
+            self.async_fault = (Fault.BUS_OFF, f"error frame: bus-off on {bus}")
         elif kind == "error-passive" and self.d.fault_on_error_passive:
-            self.async_fault = (Fault.ERROR_PASSIVE, "error frame: error-passive")
+            self.async_fault = (Fault.ERROR_PASSIVE, f"error frame: error-passive on {bus}")
 
     # -- watchdogs, in order of severity ---------------------------------------------------
     def judge(self, now: int, k: int, complete: bool) -> Cause | None:

@@ -43,8 +43,9 @@ class Housekeeping:
             self.hb_next = now + self.hb_period
             sup = self.sup
             f = self.profile.heartbeat_frame(HEARTBEAT_STATE[sup.state], int(sup.fault))
-            if f is not None:
-                self.bus.send(f)
+            if f is not None:  # a bus group's: one per bus
+                for frame in f if isinstance(f, tuple) else (f,):
+                    self.bus.send(frame)
         if self.wd_period and now >= self.wd_next:
             if self.healthy():
                 self.wd_next = now + self.wd_period

@@ -433,8 +433,8 @@ class Daemon:
         self._consecutive_sat = 0
         self.output.last = self.output.zero
 
-    def _on_bus_error(self, kind: str) -> None:
-        self.store.on_bus_error(kind, self.sup.supervised)
+    def _on_bus_error(self, kind: str, bus: str) -> None:
+        self.store.on_bus_error(kind, bus, self.sup.supervised)
 
     def _gc_seen(self, phase: str, info: dict[str, Any]) -> None:
         if phase == "start":

@@ -31,8 +31,12 @@ class RecordingHook:
         return self.clock.monotonic_ns() + self.offset_ns
 
     def attach(self, bus: Any) -> None:
-        rec, now, name = self.rec, self.now, self.bus_name
-        bus.observers.append(lambda msg, tx: rec.frame(now(), name, tx, msg))
+        """Record every frame of `bus`, on a channel named after its bus (of a `BusSet`:
+        each bus's own name; of one bus: `bus_name`)."""
+        rec, now = self.rec, self.now
+        parts = getattr(bus, "parts", None)
+        for part, name in ((p, p.name) for p in parts) if parts else ((bus, self.bus_name),):
+            part.observers.append(lambda msg, tx, name=name: rec.frame(now(), name, tx, msg))
 
     def cycle(self, k: int, state: str, fbs: tuple[JointState, ...], q: tuple[float, ...],
               dq: tuple[float, ...], tau: tuple[float, ...], e: tuple[float, ...],

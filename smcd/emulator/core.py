@@ -113,8 +113,10 @@ class Emulator:
         self.replies = b.reply_per_command
         self.stream_period = (1.0 / e.feedback_hz if e.feedback_hz and not self.replies
                               else math.inf)  # periodic feedback (realtime, or disabled)
-        specs = list(parse_faults(e.faults, n, "emulator.faults"))
-        specs += [f if isinstance(f, FaultSpec) else parse_fault(f, n) for f in faults]
+        buses = factory.bus_joints(cfg)
+        specs = list(parse_faults(e.faults, n, "emulator.faults", buses))
+        specs += [f if isinstance(f, FaultSpec) else parse_fault(f, n, "--fault", buses)
+                  for f in faults]
         self.faults = FaultPlan(specs, e.seed)
         self.truth = truth
         self.drives = tuple(JointDrive(j, b.initial_control_mode) for j in range(n))
@@ -475,8 +477,10 @@ class Emulator:
             return False
         t = self.plant.t
         for s in F.by_kind["silence"]:
-            if t >= s.at and (s.joint is None or s.joint == j):
-                F.count(s, t, f"joint {j + 1} silent" if s.joint is not None else "all silent")
+            if t >= s.at and s.hits(j):
+                F.count(s, t, f"joint {j + 1} silent" if s.joint is not None else
+                        f"{s.text.partition(':')[2].partition('@')[0]} silent" if s.joints
+                        else "all silent")
                 return True
         return False
 

@@ -2,7 +2,9 @@
 
 Endpoints: `socketcand` (a server on loopback; several clients share one emulated bus),
 `slcan` (an adapter on a pty), `socketcan` and `virtual` (through `smcd.bus`). One thread
-runs the emulator and its endpoint, so the emulator needs no locks.
+runs the emulator and its endpoint, so the emulator needs no locks. An arm on several buses
+is served on all of them: socketcand serves one channel per bus on one server, socketcan and
+virtual open one interface per bus; slcan serves one bus (one pty).
 """
 
 from __future__ import annotations
@@ -87,16 +89,39 @@ def run_emulator(cfg: Config, *, interface: str | None = None, channel: str | No
     (HOST:PORT) defaults to `cfg.emulator.serve`, then `cfg.bus.host:cfg.bus.port`.
     `ready(description, endpoint)` is called once the endpoint accepts clients.
     """
+    from ..config import factory
+
     interface = interface or cfg.bus.interface
     if interface == "serial":
         interface = "slcan"
     if interface not in INTERFACES:
         raise ConfigError("--interface", f"{interface!r} is not one of {', '.join(INTERFACES)}")
-    channel = channel or cfg.bus.channel
+    parts = factory.bus_parts(cfg)
+    if len(parts) > 1:
+        if channel:
+            raise ConfigError("--channel", f"the config has {len(parts)} buses: their "
+                              "channels come from it")
+        if interface == "slcan":
+            raise ConfigError("--interface", f"slcan serves one bus (one pty); the config has "
+                              f"{len(parts)}: use socketcand, socketcan or virtual")
+        _same_server(parts, interface)
+    channels = (channel,) if channel else tuple(p.section.channel for p in parts)
     stop = stop or threading.Event()
     if interface in ("socketcand", "slcan"):
-        return _run_fd(cfg, interface, channel, serve, faults, truth, stop, ready)
-    return _run_bus(cfg, interface, channel, faults, truth, stop, ready)
+        return _run_fd(cfg, interface, channels, serve, faults, truth, stop, ready)
+    return _run_bus(cfg, interface, channels, faults, truth, stop, ready)
+
+
+def _same_server(parts: Any, interface: str) -> None:
+    """socketcand: one server serves every bus, so the buses name one host and port."""
+    if interface != "socketcand":
+        return
+    first = parts[0].section
+    for p in parts[1:]:
+        if (p.section.host, p.section.port) != (first.host, first.port):
+            raise ConfigError(f"{p.key}.port", f"the emulator serves every bus on one "
+                              f"socketcand server: {p.name} must name {first.host}:"
+                              f"{first.port} as bus does")
 
 
 def _finish(em: Emulator) -> dict[str, Any]:
@@ -109,7 +134,7 @@ def _finish(em: Emulator) -> dict[str, Any]:
     return out
 
 
-def _run_fd(cfg: Config, interface: str, channel: str, serve: str | None,
+def _run_fd(cfg: Config, interface: str, channels: tuple[str, ...], serve: str | None,
             faults: Iterable[FaultSpec | str], truth: str | Path | TruthLog | None,
             stop: threading.Event, ready: Callable[[str, Any], None] | None) -> dict[str, Any]:
     if interface == "socketcand":
@@ -117,8 +142,10 @@ def _run_fd(cfg: Config, interface: str, channel: str, serve: str | None,
         text = serve or cfg.emulator.serve or f"{cfg.bus.host}:{cfg.bus.port}"
         host, port = parse_hostport(text, where)
         ep: SocketcandServer | SlcanPty = SocketcandServer(
-            host, port, channel, cfg.emulator.allow_non_loopback)
+            host, port, channels if len(channels) > 1 else channels[0],
+            cfg.emulator.allow_non_loopback)
     else:
+        channel = channels[0]
         # a path outside /dev names a symlink to the pty; a bare name (vcan0) or /dev/...: none
         link = channel if channel and "/" in channel and not channel.startswith("/dev/") else None
         ep = SlcanPty(link)
@@ -157,17 +184,21 @@ def _run_fd(cfg: Config, interface: str, channel: str, serve: str | None,
         sel.close()
 
 
-def _run_bus(cfg: Config, interface: str, channel: str, faults: Iterable[FaultSpec | str],
-             truth: str | Path | TruthLog | None, stop: threading.Event,
-             ready: Callable[[str, Any], None] | None) -> dict[str, Any]:
-    from ..bus import CanBus, open_bus
-
-    bus_cfg = dataclasses.replace(cfg.bus, interface=interface, channel=channel)
+def _run_bus(cfg: Config, interface: str, channels: tuple[str, ...],
+             faults: Iterable[FaultSpec | str], truth: str | Path | TruthLog | None,
+             stop: threading.Event, ready: Callable[[str, Any], None] | None
+             ) -> dict[str, Any]:
+    from ..bus import open_buses
     from ..config import factory
 
-    filters = factory.drive_profile(cfg).can_filters()
-    bus = CanBus(open_bus(bus_cfg, filters if interface == "socketcan" else None),
-                 name=channel)
+    parts = factory.bus_parts(cfg)
+    sections = [dataclasses.replace(p.section, interface=interface, channel=c)
+                for p, c in zip(parts, channels, strict=True)]
+    drive = factory.drive_profile(cfg)
+    roles = getattr(drive, "parts", (drive,))
+    filters = [r.can_filters() if interface == "socketcan" else None for r in roles]
+    bus = open_buses(sections, filters, list(channels))
+    channel = ", ".join(channels)
     try:
         em = _emulator(cfg, bus.send, faults, truth)
         bus.subscribe(None, em.on_frame)

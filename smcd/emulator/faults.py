@@ -1,19 +1,21 @@
 """Fault injection: parsing `KIND[:ARGS][@T]` specs and the per-frame decisions.
 
 Kinds (other tools script these names): `drop:P`, `delay:MS`, `corrupt-crc:P`,
-`counter-repeat:P`, `counter-skip:P`, `silence[:JOINT]@T`, `stuck-encoder:JOINT@T`,
+`counter-repeat:P`, `counter-skip:P`, `silence[:JOINT|:BUS]@T`, `stuck-encoder:JOINT@T`,
 `rogue:HZ`, `flood:HZ`, `drive-fault:JOINT@T`. P is a fraction in [0, 1], MS milliseconds,
-HZ frames per second, T seconds of scenario time (plant time), JOINT 1-based. Every kind
+HZ frames per second, T seconds of scenario time (plant time), JOINT 1-based, BUS a bus's name
+(every drive on that bus: an arm on several buses). Every kind
 accepts `@T` (active from T on, default 0); for silence, stuck-encoder and drive-fault it is
 required. Random decisions come from one `random.Random(seed)`, so a run is reproducible.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import random
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 from ..errors import ConfigError
@@ -41,17 +43,27 @@ FRACTION_KINDS = ("drop", "corrupt-crc", "counter-repeat", "counter-skip")
 
 @dataclass(frozen=True, slots=True)
 class FaultSpec:
-    """One parsed fault. `joint` is 0-based (None: all joints); `value` is P, MS or HZ."""
+    """One parsed fault. `joint` is 0-based (None: all joints, or those of `joints`: a
+    bus's); `value` is P, MS or HZ."""
 
     kind: str
     value: float = 0.0
     joint: int | None = None
     at: float = 0.0
     text: str = ""
+    joints: tuple[int, ...] = ()
+
+    def hits(self, j: int) -> bool:
+        """The fault acts on joint `j` (0-based)."""
+        if self.joint is not None:
+            return self.joint == j
+        return not self.joints or j in self.joints
 
 
-def parse_fault(text: str, n_joints: int = 2, where: str = "--fault") -> FaultSpec:
-    """Parse `KIND[:ARGS][@T]`; raise `ConfigError` naming `where` on a bad spec."""
+def parse_fault(text: str, n_joints: int = 2, where: str = "--fault",
+                buses: Mapping[str, Sequence[int]] | None = None) -> FaultSpec:
+    """Parse `KIND[:ARGS][@T]`; raise `ConfigError` naming `where` on a bad spec. `buses`
+    maps each bus's name to its joints (0-based): `silence:BUS@T` silences that bus."""
     s = text.strip()
     body, sep, at_text = s.partition("@")
     kind, _, arg = body.partition(":")
@@ -77,6 +89,11 @@ def parse_fault(text: str, n_joints: int = 2, where: str = "--fault") -> FaultSp
         try:
             j = int(arg)
         except ValueError:
+            if kind == "silence" and buses and arg in buses:
+                return FaultSpec(kind, 0.0, None, at, s, tuple(buses[arg]))
+            if kind == "silence" and buses and len(buses) > 1:
+                raise ConfigError(where, f"{text!r}: JOINT must be an integer or a bus: "
+                                  f"{', '.join(buses)}") from None
             raise ConfigError(where, f"{text!r}: JOINT must be an integer") from None
         if not 1 <= j <= n_joints:
             raise ConfigError(where, f"{text!r}: JOINT must be in 1..{n_joints} (1-based)")
@@ -96,9 +113,9 @@ def parse_fault(text: str, n_joints: int = 2, where: str = "--fault") -> FaultSp
     return FaultSpec(kind, v, None, at, s)
 
 
-def parse_faults(texts: Iterable[str], n_joints: int = 2, where: str = "--fault"
-                 ) -> tuple[FaultSpec, ...]:
-    return tuple(parse_fault(t, n_joints, f"{where}[{i}]") for i, t in enumerate(texts))
+def parse_faults(texts: Iterable[str], n_joints: int = 2, where: str = "--fault",
+                 buses: Mapping[str, Sequence[int]] | None = None) -> tuple[FaultSpec, ...]:
+    return tuple(parse_fault(t, n_joints, f"{where}[{i}]", buses) for i, t in enumerate(texts))
 
 
 def rewrite_native_counter(frame: Frame, counter: int, cycle: int) -> Frame:
@@ -108,7 +125,7 @@ def rewrite_native_counter(frame: Frame, counter: int, cycle: int) -> Frame:
     i = L.CRC_INDEX["feedback"] - 1
     d[i] = (d[i] & L.NIBBLE) | ((counter % L.COUNTER_MODULUS) << L.COUNTER_SHIFT)
     d[-1] = feedback_crc(frame.arbitration_id, cycle, bytes(d[:-1]))
-    return Frame(frame.arbitration_id, bytes(d))
+    return dataclasses.replace(frame, data=bytes(d))
 
 
 def native_counter(frame: Frame) -> int:
@@ -124,8 +141,7 @@ def corrupt(frame: Frame, has_crc: bool) -> Frame:
             d[-1] ^= 0xFF
         else:
             d[0] ^= 0x01
-    return Frame(frame.arbitration_id, bytes(d), frame.is_extended_id, frame.is_fd,
-                 frame.is_remote_frame)
+    return dataclasses.replace(frame, data=bytes(d))
 
 
 class FaultPlan:

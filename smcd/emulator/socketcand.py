@@ -12,12 +12,18 @@ so a frame that reaches its socket with the rawmode `< ok >` fails its start-up 
 '< ok >' got: '< ok >< frame ...'"), which happens on a busy bus and a loaded host. The
 server therefore holds a new rawmode client's frames until it has sent its first command, or
 SETTLE_S after its `< ok >`, and then delivers them (nothing is lost).
+One server can serve several channels (the buses of one arm, as socketcand serves each CAN
+interface of its host): a client's `< open NAME >` picks one, frames from it are that bus's
+(`Frame.bus`, the channel's index), and it gets that bus's frames only. With one channel any
+name opens it. Rawmode has no CAN FD flag (nor has python-can's client), so FD buses are
+served on socketcan or virtual instead.
 Remote frames cannot be expressed in rawmode (an ODrive daemon on socketcand asks for
 feedback with zero-length frames instead, which ODrive firmware also answers).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import ipaddress
 import logging
 import selectors
@@ -79,7 +85,8 @@ def parse_send(body: list[str]) -> Frame:
 
 
 class _Client:
-    __slots__ = ("sock", "addr", "inbuf", "outbuf", "state", "channel", "settle_until", "held")
+    __slots__ = ("sock", "addr", "inbuf", "outbuf", "state", "channel", "bus", "settle_until",
+                 "held")
 
     def __init__(self, sock: socket.socket, addr: object) -> None:
         self.sock = sock
@@ -88,21 +95,25 @@ class _Client:
         self.outbuf = bytearray()
         self.state = "hi"  # hi -> open -> raw
         self.channel = ""
+        self.bus = 0  # the index of the channel it opened
         self.settle_until = 0.0  # monotonic s: frames held until then (or its first command)
         self.held = bytearray()
 
 
 class SocketcandServer:
-    """Serves one emulated CAN channel to any number of socketcand clients."""
+    """Serves emulated CAN channels (one, or one per bus of the arm) to any number of
+    socketcand clients."""
 
     kind = "socketcand"
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0, channel: str = "vcan0",
+    def __init__(self, host: str = "127.0.0.1", port: int = 0,
+                 channel: str | tuple[str, ...] = "vcan0",
                  allow_non_loopback: bool = False) -> None:
         if not allow_non_loopback and not is_loopback(host):
             raise ConfigError("emulator.serve", f"{host!r} is not a loopback address; set "
                               "emulator.allow_non_loopback: true to serve it")
-        self.channel = channel
+        self.channels = (channel,) if isinstance(channel, str) else tuple(channel)
+        self.channel = self.channels[0]
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         self._lsock = socket.socket(family, socket.SOCK_STREAM)
         self._lsock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -124,7 +135,9 @@ class SocketcandServer:
         return f"{self.host}:{self.port}"
 
     def describe(self) -> str:
-        return f"socketcand {self.address} channel {self.channel}"
+        if len(self.channels) == 1:
+            return f"socketcand {self.address} channel {self.channel}"
+        return f"socketcand {self.address} channels {', '.join(self.channels)}"
 
     def register(self, sel: selectors.BaseSelector) -> None:
         self.sel = sel
@@ -184,9 +197,17 @@ class SocketcandServer:
             return
         cmd = msg[0]
         if c.state == "hi" and cmd == "open" and len(msg) == 2:
-            c.channel, c.state = msg[1], "open"
-            if msg[1] != self.channel:
+            if len(self.channels) > 1:
+                if msg[1] not in self.channels:
+                    self.errors += 1
+                    log.info("client %s opened %r: not one of %s", c.addr, msg[1],
+                             ", ".join(self.channels))
+                    self._write(c, b"< error unknown channel >")
+                    return
+                c.bus = self.channels.index(msg[1])
+            elif msg[1] != self.channel:
                 log.info("client %s opened %r; serving %r on it", c.addr, msg[1], self.channel)
+            c.channel, c.state = msg[1], "open"
             self._write(c, b"< ok >")
         elif c.state == "open" and cmd == "rawmode":
             c.state = "raw"
@@ -203,6 +224,8 @@ class SocketcandServer:
                 self._write(c, b"< error bad send >")
                 return
             self.frames_in += 1
+            if c.bus:
+                frame = dataclasses.replace(frame, bus=c.bus)
             self.on_frame(frame, c)
         elif cmd == "echo":
             self._write(c, b"< echo >")
@@ -211,12 +234,13 @@ class SocketcandServer:
             self._write(c, b"< error unknown command >")
 
     def send(self, frame: Frame, origin: object = None, ts: float | None = None) -> None:
-        """Send a frame to every client in rawmode except `origin`."""
+        """Send a frame to every client in rawmode on its bus except `origin`."""
         if not self.clients:
             return
         line = format_frame(frame, time.time() if ts is None else ts)
+        bus = frame.bus
         for c in tuple(self.clients.values()):
-            if c is not origin and c.state == "raw":
+            if c is not origin and c.state == "raw" and c.bus == bus:
                 self.frames_out += 1
                 if c.settle_until:
                     if time.monotonic() < c.settle_until:

@@ -222,8 +222,9 @@ class ControllerProfile(Protocol):
         cycle (native: the same SYNC again); empty where the profile cannot."""
         ...
 
-    def heartbeat_frame(self, state: int, fault_code: int) -> Frame | None:
-        """The controller's own heartbeat/status frame, or None if the profile has none."""
+    def heartbeat_frame(self, state: int, fault_code: int) -> Frame | tuple[Frame, ...] | None:
+        """The controller's own heartbeat/status frame, or None if the profile has none (a
+        bus group: one frame per bus, as a tuple)."""
         ...
 
     def enable_sequence(self) -> tuple[SequenceStep, ...]: ...

@@ -31,12 +31,13 @@ class ProfileEntry(NamedTuple):
     extra: tuple[str, str] | None = None
     # a whole config -> what is wrong with it for this profile, as (key, why) pairs
     problems: Callable[[Any], list[tuple[str, str]]] | None = None
+    fd: bool = False  # has a CAN FD layout (the roles take `fd=True`, set by `options`)
 
 
 PROFILES: Mapping[str, ProfileEntry] = {
     "smcd": ProfileEntry(smcd_native.SmcdController, smcd_native.SmcdDrive, False,
                          smcd_layout.NODE_MASK, smcd_native.SmcdBehaviour, smcd_native.options,
-                         dbc.render_dbc),
+                         dbc.render_dbc, fd=True),
     "odrive": ProfileEntry(odrive.OdriveController, odrive.OdriveDrive, True,
                            odrive.MAX_NODE_ID, odrive.OdriveBehaviour, odrive.options),
     "mit": ProfileEntry(mit.MitController, mit.MitDrive, True, mit.MAX_NODE_ID,

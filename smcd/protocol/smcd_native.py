@@ -148,8 +148,10 @@ class _Native:
 
     name: ClassVar[str] = "smcd"
 
-    def __init__(self, node_ids: Sequence[int], max_counter_delta: int = 1) -> None:
+    def __init__(self, node_ids: Sequence[int], max_counter_delta: int = 1,
+                 fd: bool = False) -> None:
         self.node_ids = check_node_ids(node_ids, L.NODE_MASK)
+        self.fd = bool(fd)  # the CAN FD layout: the same frames as FD frames (bit-rate switch)
         self.n_joints = len(self.node_ids)
         self.max_counter_delta = max_counter_delta
         self._joint_of_node = {n: j for j, n in enumerate(self.node_ids)}
@@ -186,7 +188,7 @@ class _Native:
         entry = self._rx.get(frame.arbitration_id)
         if entry is None:
             raise _reject(RejectReason.UNKNOWN_ID, frame)
-        if frame.is_extended_id or frame.is_fd or frame.is_remote_frame:
+        if frame.is_extended_id or frame.is_fd != self.fd or frame.is_remote_frame:
             raise _reject(RejectReason.WRONG_FORMAT, frame, entry[1])
         return entry
 
@@ -215,8 +217,9 @@ class SmcdController(_Native):
         heartbeat_hz: float = 10.0,
         status_hz: float = 10.0,
         answer_window: int = 2,
+        fd: bool = False,
     ) -> None:
-        super().__init__(node_ids, max_counter_delta)
+        super().__init__(node_ids, max_counter_delta, fd)
         self.heartbeat_hz = heartbeat_hz
         self.status_hz = status_hz
         for j, i in enumerate(self._fb_ids):
@@ -253,7 +256,7 @@ class SmcdController(_Native):
         entry = self._rx.get(frame.arbitration_id)
         if entry is None:
             raise _reject(RejectReason.UNKNOWN_ID, frame)
-        if frame.is_extended_id or frame.is_fd or frame.is_remote_frame:
+        if frame.is_extended_id or frame.is_fd != self.fd or frame.is_remote_frame:
             raise _reject(RejectReason.WRONG_FORMAT, frame, entry[1])
         kind, joint, seed = entry
         d = frame.data
@@ -318,7 +321,7 @@ class SmcdController(_Native):
         head = _TORQUE_HEAD.pack(raw, (_ENABLE if enable else 0) | (mode << _MODE) | (c << _CTR))
         t = CRC8_TABLE
         s = t[t[t[self._tq_seeds[joint] ^ head[0]] ^ head[1]] ^ head[2]]
-        return Frame(self._tq_ids[joint], head + _BYTE[s ^ CRC8_XOROUT])
+        return Frame(self._tq_ids[joint], head + _BYTE[s ^ CRC8_XOROUT], False, self.fd)
 
     def encode_torques(self, torques: Sequence[float], enable: bool = True) -> list[Frame]:
         if len(torques) != self.n_joints:
@@ -330,7 +333,7 @@ class SmcdController(_Native):
         cycle &= _CYCLE_MASK  # the cycle counter wraps by definition
         self._begin_cycle(cycle)
         head = cycle.to_bytes(4, "little")
-        return (Frame(L.ID_SYNC, head + _BYTE[e2e_crc(self._sync_seed, head[:4])]),)
+        return (Frame(L.ID_SYNC, head + _BYTE[e2e_crc(self._sync_seed, head[:4])], False, self.fd),)
 
     def retry_frames(self, cycle: int) -> tuple[Frame, ...]:
         """Ask every drive to answer `cycle` again (lockstep: a lost answer)."""
@@ -344,7 +347,8 @@ class SmcdController(_Native):
         c = self._hb_counter
         self._hb_counter = (c + 1) & 15
         head = L.CONTROLLER_STATUS.pack(state, fault_code, c, 0)[:-1]
-        return Frame(L.ID_CONTROLLER_STATUS, head + _BYTE[e2e_crc(self._hb_seed, head[:4])])
+        return Frame(L.ID_CONTROLLER_STATUS, head + _BYTE[e2e_crc(self._hb_seed, head[:4])],
+                     False, self.fd)
 
     def request_frame(self, request: Request, joints: Sequence[int] | None = None) -> Frame:
         """Arm / disarm / fault-reset the given joints (all when None)."""
@@ -359,7 +363,7 @@ class SmcdController(_Native):
         c = self._req_counter
         self._req_counter = (c + 1) & 15
         head = L.REQUEST.pack(int(request), mask, c, 0)[:-1]
-        return Frame(L.ID_REQUEST, head + _BYTE[e2e_crc(self._req_seed, head[:4])])
+        return Frame(L.ID_REQUEST, head + _BYTE[e2e_crc(self._req_seed, head[:4])], False, self.fd)
 
     def enable_sequence(self) -> tuple[SequenceStep, ...]:
         return (SequenceStep((self.request_frame(Request.ARM),), DriveState.ENABLED),)
@@ -374,23 +378,24 @@ class SmcdController(_Native):
     def cycle_frames(self) -> tuple[FrameShape, ...]:
         n = self.n_joints
         return (
-            FrameShape(L.SYNC.size),
-            *(FrameShape(L.FEEDBACK.size),) * n,
-            *(FrameShape(L.TORQUE.size),) * n,
+            FrameShape(L.SYNC.size, False, self.fd),
+            *(FrameShape(L.FEEDBACK.size, False, self.fd),) * n,
+            *(FrameShape(L.TORQUE.size, False, self.fd),) * n,
         )
 
     def background_frames(self) -> tuple[tuple[FrameShape, float], ...]:
         return (
-            (FrameShape(L.CONTROLLER_STATUS.size), self.heartbeat_hz),
-            *((FrameShape(L.DRIVE_STATUS.size), self.status_hz),) * self.n_joints,
+            (FrameShape(L.CONTROLLER_STATUS.size, False, self.fd), self.heartbeat_hz),
+            *((FrameShape(L.DRIVE_STATUS.size, False, self.fd), self.status_hz),) * self.n_joints,
         )
 
 
 class SmcdDrive(_Native):
     """Drive (emulator) role of the native profile: one object serves all emulated joints."""
 
-    def __init__(self, node_ids: Sequence[int], *, max_counter_delta: int = 1) -> None:
-        super().__init__(node_ids, max_counter_delta)
+    def __init__(self, node_ids: Sequence[int], *, max_counter_delta: int = 1,
+                 fd: bool = False) -> None:
+        super().__init__(node_ids, max_counter_delta, fd)
         for j, i in enumerate(self._tq_ids):
             self._add_rx(i, _K_TORQUE, j)
         self._add_rx(L.ID_SYNC, _K_SYNC)
@@ -470,7 +475,7 @@ class SmcdDrive(_Native):
         self._fb_counter[joint] = (c + 1) & 15
         head = _FEEDBACK_HEAD.pack(pos, vel, status | (c << _CTR))
         seed = feedback_seed(self._fb_seeds[joint], self.cycle if cycle is None else cycle)
-        return Frame(self._fb_ids[joint], head + _BYTE[e2e_crc(seed, head[:7])])
+        return Frame(self._fb_ids[joint], head + _BYTE[e2e_crc(seed, head[:7])], False, self.fd)
 
     def encode_status(self, joint: int, state: DriveState, fault_bits: int = 0) -> Frame:
         self._joint(joint)
@@ -481,7 +486,8 @@ class SmcdDrive(_Native):
         c = self._st_counter[joint]
         self._st_counter[joint] = (c + 1) & 15
         head = L.DRIVE_STATUS.pack(fault_bits, int(state), c, 0)[:-1]
-        return Frame(self._st_ids[joint], head + _BYTE[e2e_crc(self._st_seeds[joint], head[:4])])
+        return Frame(self._st_ids[joint], head + _BYTE[e2e_crc(self._st_seeds[joint], head[:4])],
+                     False, self.fd)
 
 
 _ENABLED, _FAULT, _LIMITED = (int(StatusBits.ENABLED), int(StatusBits.FAULT),
@@ -524,5 +530,6 @@ class SmcdBehaviour(DriveBehaviour):
 
 
 def options(bus) -> dict:
-    """The roles' keyword options from a bus config section: none."""
-    return {}
+    """The roles' keyword options from a bus config section: the CAN FD layout where the bus
+    has a data bit rate."""
+    return {"fd": bus.data_bitrate is not None}

@@ -115,9 +115,53 @@ def recovery_section(recording: Recording) -> dict[str, Any]:
     }
 
 
+def recorded_bitrates(recording: Recording) -> dict[str, tuple[float, float | None]]:
+    """Each recorded bus's (bitrate, data_bitrate) from the config recorded in the file, by
+    bus name (a single bus also by its channel); empty without a usable config."""
+    meta = recording.metadata.get(sc.METADATA_CONFIG)
+    if not meta or not meta.get("yaml", "").strip():
+        return {}
+    import yaml
+
+    from ..config import factory, load_config
+    from ..errors import ConfigError
+
+    try:
+        data = yaml.safe_load(meta["yaml"]) or {}
+        preset = recording.metadata.get(sc.METADATA_VERSIONS, {}).get("preset")
+        cfg = load_config(preset=preset, overrides=data)
+    except (yaml.YAMLError, ConfigError, TypeError, AttributeError):
+        return {}
+    parts = factory.bus_parts(cfg)
+    out: dict[str, tuple[float, float | None]] = {
+        p.name: (p.section.bitrate, p.section.data_bitrate) for p in parts}
+    if len(parts) == 1:
+        out[cfg.bus.channel] = out[parts[0].name]
+        if cfg.recording.bus_name:
+            out[cfg.recording.bus_name] = out[parts[0].name]
+    return out
+
+
+def _load(arr: Any, span: float, rates: tuple[float, float | None] | None) -> float | None:
+    """The measured bus load: every data frame's bus time (worst-case stuffing, as
+    `busload.py`) over the recording's span, at the bus's recorded bit rates."""
+    if rates is None or span <= 0:
+        return None
+    from ..protocol.busload import frame_seconds
+    from ..protocol.frame import FrameShape
+
+    data = arr[~arr["is_error_frame"]]
+    keys, counts = np.unique(np.stack([data["dlc"], data["is_extended_id"], data["is_fd"]],
+                                      axis=1).astype(int), axis=0, return_counts=True)
+    busy = sum(c * frame_seconds(FrameShape(int(d), bool(e), bool(f)), rates[0], rates[1])
+               for (d, e, f), c in zip(keys, counts))
+    return float(busy / span)
+
+
 def frames_section(recording: Recording) -> dict[str, Any]:
     buses: dict[str, Any] = {}
     total = 0
+    rates = recorded_bitrates(recording)
     for bus, arr in sorted(recording.frames.items()):
         data = arr[~arr["is_error_frame"]]
         ids, counts = np.unique(data["arbitration_id"], return_counts=True)
@@ -128,6 +172,7 @@ def frames_section(recording: Recording) -> dict[str, Any]:
             "tx": int(np.count_nonzero(arr["tx"])),
             "error_frames": int(np.count_nonzero(arr["is_error_frame"])),
             "frames_per_s": float(arr.size / span) if span > 0 else None,
+            "load": _load(arr, span, rates.get(bus)),
             "by_id": {f"0x{int(i):03X}": int(c) for i, c in zip(ids, counts)},
         }
         total += int(arr.size)
@@ -439,8 +484,10 @@ def markdown(report: Mapping[str, Any], images: Sequence[str], title: str) -> st
     fr = report["frames"]
     lines += ["", "## Frames", "", f"{fr['total']} frames."]
     for bus, b in fr["buses"].items():
+        load = "" if b.get("load") is None else f", load {b['load'] * 100:.1f} %"
         lines += ["", f"### {bus}: {b['total']} frames ({b['rx']} rx, {b['tx']} tx, "
-                  f"{b['error_frames']} error frames)", "", "| id | frames |", "|---|---|"]
+                  f"{b['error_frames']} error frames{load})", "", "| id | frames |",
+                  "|---|---|"]
         lines += [f"| {i} | {n} |" for i, n in b["by_id"].items()]
     if fr.get("decode"):
         lines += ["", "Decoded by `smcd record`: "

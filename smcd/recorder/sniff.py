@@ -86,11 +86,12 @@ class Sniffer:
         return now
 
     # -- CanBus observer: every frame, raw ------------------------------------------------
-    def raw(self, msg: Any, tx: bool) -> None:
+    def raw(self, msg: Any, tx: bool, bus_name: str | None = None) -> None:
+        """Record `msg` raw on `bus_name`'s channel (default: the sniffer's bus)."""
         self.frames += 1
         if msg.is_error_frame:
             self.error_frames += 1
-        self.rec.frame(self._t_ns(msg.timestamp), self.bus_name, tx, msg)
+        self.rec.frame(self._t_ns(msg.timestamp), bus_name or self.bus_name, tx, msg)
 
     # -- CanBus handler: every data frame, decoded ---------------------------------------
     def decode(self, frame: Frame, timestamp: float) -> None:
@@ -106,7 +107,7 @@ class Sniffer:
                 # the drive role knows the id: its reason is the informative one
                 self._reject(err.reason if err2.reason == RejectReason.UNKNOWN_ID else err2.reason)
                 return
-        kind = type(value).__name__
+        kind = "Sync" if value is None else type(value).__name__
         self.decoded[kind] = self.decoded.get(kind, 0) + 1
         if isinstance(value, JointState):
             self._joint_state(value, self._t_ns(timestamp))
@@ -114,11 +115,17 @@ class Sniffer:
             self._drive_status(value, self._t_ns(timestamp))
         elif isinstance(value, TorqueCommand) and 0 <= value.joint < len(self._eff):
             self._eff[value.joint] = value.torque if value.enable else 0.0
-        elif isinstance(value, Sync):
+        elif value is None or isinstance(value, Sync):
             # the controller on the bus started this cycle: a native feedback frame is bound
             # to the SYNC it answers, so the listening controller role follows the same
-            # triggers (the frames it would build are not sent)
-            self.controller.trigger_frames(value.cycle)
+            # triggers (the frames it would build are not sent); on several buses each bus's
+            # role follows its own (the drive group says None until the last bus's)
+            parts = getattr(self.controller, "parts", None)
+            if parts is None:
+                assert value is not None  # one bus: every SYNC is a Sync
+                self.controller.trigger_frames(value.cycle)
+            else:
+                parts[frame.bus].trigger_frames(self.drive.parts[frame.bus].cycle)
 
     def _reject(self, reason: RejectReason) -> None:
         self.rejected[reason.name] = self.rejected.get(reason.name, 0) + 1

@@ -27,7 +27,8 @@ def test_shipped_example_is_valid_and_reports_the_load():
 @pytest.mark.parametrize("text", [
     "bus: {profile: odrive, joints: [{node_id: 3, gear_ratio: 9, direction: -1}, {node_id: 4}]}\n",
     "bus: {bitrate: 500000}\ncontroller: {period: 0.002}\n",
-    "bus: {data_bitrate: 2000000, bitrate: 500000, max_load: 0.9}\ncontroller: {period: 0.0015}\n",
+    "bus: {interface: virtual, data_bitrate: 2000000, bitrate: 500000, max_load: 0.9}\n"
+    "controller: {period: 0.0015}\n",
 ])
 def test_valid_configs(tmp_path, text):
     p = check(tmp_path, text)

@@ -90,12 +90,16 @@ def test_sigkill_loses_at_most_half_a_second(tmp_path):
     assert info.last_log_time_ns is not None
     lost_s = (t_last - info.last_log_time_ns) / 1e9
     assert lost_s <= 0.5, f"lost {lost_s:.3f} s ({info.describe()})"
-    # what was recovered is whole: every cycle from the first, six messages each
+    # what was recovered is whole: every cycle from the first, six messages each, up to the
+    # cut, which falls at a message (a chunk's end), so the cycle in flight may have some of
+    # its messages before its controller record (the last of the six)
     cycles = rec.controller.cycle
-    np.testing.assert_array_equal(cycles, np.arange(len(cycles)))
-    assert len(rec.joint_states.t_ns) == len(cycles)
-    assert len(rec.frames["vcan0"]) == 4 * len(cycles)
-    assert info.messages == 6 * len(cycles)
+    n = len(cycles)
+    np.testing.assert_array_equal(cycles, np.arange(n))
+    n_js, n_fr = len(rec.joint_states.t_ns), len(rec.frames["vcan0"])
+    assert n <= n_js <= n + 1 and 4 * n <= n_fr <= 4 * (n + 1), (n, n_js, n_fr)
+    assert n_js == n or n_fr == 4 * (n + 1)  # in the cycle's order: frames, joint states
+    assert info.messages == n_fr + n_js + n
 
 
 LOGGER_CHILD = textwrap.dedent(

@@ -217,6 +217,7 @@ def test_driven_by_canopens_own_402_node(networks):
     node.TIMEOUT_SWITCH_STATE_SINGLE = DEADLINE_S
     node.TIMEOUT_SWITCH_STATE_FINAL = DEADLINE_S
     node.TIMEOUT_CHECK_TPDO = DEADLINE_S
+    node.sdo.RESPONSE_TIMEOUT = DEADLINE_S  # canopen's 0.3 s is short on a loaded machine
     try:
         node.nmt.state = "PRE-OPERATIONAL"
         node.sdo[0x1006].raw = 10_000
