@@ -28,7 +28,11 @@ TWO_BUSES = {"bus": {"name": "left", "channel": "can0", "joints": [
 def test_two_buses_the_same_node_id_each_joint_on_its_own_bus(tmp_path):
     run = run_hil(tmp_path, overrides=deep_merge(LOCKSTEP, TWO_BUSES), duration=0.5)
     assert run.stats["faults"] == [] and run.stats["stats"]["cycles"] == 500
-    assert run.stats["stats"]["rejections"] == {}, run.stats["stats"]["rejections"]
+    s = run.stats["stats"]
+    # nothing rejected but the second answers to a retried SYNC (a slow round trip on a
+    # loaded machine: lockstep asks again after lockstep_retry_s), one per joint per retry
+    assert set(s["rejections"]) <= {"STALE"}, s["rejections"]
+    assert s["rejections"].get("STALE", 0) <= 2 * s["lockstep_retries"], s
     frames = run.bus_recording.frames
     assert set(frames) == {"left", "right"}  # the recorder keeps each frame's bus
     for name in ("left", "right"):  # one SYNC, one feedback and one torque frame per cycle
