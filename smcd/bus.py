@@ -362,6 +362,11 @@ class BusSet:
     consecutive_tx_failures = property(
         lambda self: max(p.consecutive_tx_failures for p in self.parts))
 
+    @property
+    def tx_failing(self) -> str:
+        """The name of the bus with the most send failures in a row."""
+        return max(self.parts, key=lambda p: p.consecutive_tx_failures).name
+
     def close(self) -> None:
         self._stop.set()
         for t in (*self._readers, self._dispatcher):

@@ -124,7 +124,7 @@ def record(cfg: Any, output: Path, *, stop: threading.Event, duration: float | N
 
     dbc = PROFILES[cfg.bus.profile].dbc
     if dbc is not None:
-        w.add_dbc(dbc([j.node_id for j in cfg.bus.joints]))
+        w.add_dbc(dbc(list(dict.fromkeys(j.node_id for j in cfg.bus.joints))))  # buses alike
     sniffer = Sniffer(rec, cfg.bus.channel, controller, drive, rec.writer.joint_names)
     for part in getattr(can_bus, "parts", (can_bus,)):
         part.observers.append(functools.partial(sniffer.raw, bus_name=part.name))

@@ -123,6 +123,7 @@ def _recorder(cfg, path: str, config_path: str | None):
                           name=config_path or "config.yaml")
     dbc = PROFILES[cfg.bus.profile].dbc
     if dbc is not None:
-        rec.writer.add_dbc(dbc([j.node_id for j in cfg.bus.joints]))
+        nodes = dict.fromkeys(j.node_id for j in cfg.bus.joints)  # every bus alike
+        rec.writer.add_dbc(dbc(list(nodes)))
     rec.writer.add_versions()
     return rec.start()

@@ -230,7 +230,8 @@ class FeedbackStore:
         elif not bus.receiver_alive:
             return Fault.RECEIVER_DEAD, repr(getattr(bus, "receiver_error", None))
         if bus.consecutive_tx_failures >= self.d.max_send_failures:
-            return Fault.SEND_FAILURES, f"{bus.consecutive_tx_failures} in a row"
+            on = f" on {bus.tx_failing}" if hasattr(bus, "tx_failing") else ""
+            return Fault.SEND_FAILURES, f"{bus.consecutive_tx_failures} in a row{on}"
         for j in range(self.n):
             st = self.drive_state[j]
             if st == DriveState.FAULT:

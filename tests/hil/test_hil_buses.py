@@ -44,6 +44,14 @@ def test_two_buses_the_same_node_id_each_joint_on_its_own_bus(tmp_path):
     for j, name in enumerate(("left", "right")):  # each bus's torques are its joint's
         assert (tt.joint == j).sum() == (frames[name]["arbitration_id"] == L.torque_id(1)).sum()
     assert run.daemon_recording.frames.keys() == {"left", "right"}
+    # `smcd report` of the independent recording: frames and load per bus (the load at the
+    # wall-clock rate lockstep ran at, from the bit rates of the config it recorded)
+    from smcd.recorder.report import frames_section
+
+    per_bus = frames_section(run.bus_recording)["buses"]
+    for name in ("left", "right"):
+        b = per_bus[name]
+        assert b["total"] == frames[name].size and 0.0 < b["load"] < 0.34, (name, b)
 
 
 def test_a_silent_bus_faults_the_arm_zero_then_no_torque_on_every_bus(tmp_path):

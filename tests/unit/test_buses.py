@@ -212,3 +212,23 @@ def test_native_fd_layout_frames_are_fd_and_a_classical_frame_is_refused():
     assert err.value.reason == RejectReason.WRONG_FORMAT
     (_, classical_load), (_, fd_load) = factory.bus_loads(cfg)
     assert fd_load.load < classical_load.load  # the same frames, data phase at 5 Mbit/s
+
+
+def test_a_bus_error_and_send_failures_name_their_bus():
+    from smcd.bus import CAN_ERR_BUSOFF
+
+    parts = [CanBus(can.Bus(interface="virtual", channel=f"t-e{k}"), name=n)
+             for k, n in enumerate(("left", "right"))]
+    buses = BusSet(parts)
+    seen = []
+    buses.on_bus_error = lambda kind, name: seen.append((kind, name))
+    try:
+        parts[1].notify(can.Message(is_error_frame=True, arbitration_id=CAN_ERR_BUSOFF))
+        assert seen == [("bus-off", "right")] and buses.bus_off == 1
+        parts[1].bus.shutdown()  # its sends fail from now on; the other bus's go on
+        for _ in range(3):
+            assert not buses.send(Frame(0x123, b"\x01", bus=1))
+            assert buses.send(Frame(0x123, b"\x01", bus=0))
+        assert buses.consecutive_tx_failures == 3 and buses.tx_failing == "right"
+    finally:
+        parts[0].bus.shutdown()
