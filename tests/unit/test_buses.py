@@ -232,3 +232,24 @@ def test_a_bus_error_and_send_failures_name_their_bus():
         assert buses.consecutive_tx_failures == 3 and buses.tx_failing == "right"
     finally:
         parts[0].bus.shutdown()
+
+
+@pytest.mark.parametrize("profile", ["odrive", "mit"])
+def test_the_group_keeps_buses_apart_for_the_streaming_profiles(profile):
+    """ODrive and MIT actuators on two buses, node 1 on both: feedback and torques map to
+    their own joint (the group asks nothing of a profile but its interface)."""
+    ctrl = BusGroupController([make_controller(profile, [1]), make_controller(profile, [1])],
+                              [(0,), (1,)])
+    drive = BusGroupDrive([make_drive(profile, [1]), make_drive(profile, [1])], [(0,), (1,)])
+    assert ctrl.trigger == "stream"
+    for f in ctrl.trigger_frames(1):
+        drive.decode(f)
+    for joint, q in ((0, 0.25), (1, -0.5)):
+        f = drive.encode_feedback(joint, q, 0.0)
+        assert f.bus == joint
+        s = ctrl.decode(f)
+        assert s.joint == joint and s.position == pytest.approx(q, abs=1e-3)
+    for f, tau in zip(ctrl.encode_torques([1.0, -2.0]), (1.0, -2.0)):
+        cmd = drive.decode(f)
+        assert isinstance(cmd, TorqueCommand) and cmd.joint == f.bus
+        assert cmd.torque == pytest.approx(tau, abs=0.05)
