@@ -11,7 +11,7 @@
 # only if missing, virtme-ng into the project venv only if missing); no stdin is needed.
 #
 # Environment knobs (all optional):
-#   VCAN_VM_TIMEOUT   seconds for the whole VM run            (default 900)
+#   VCAN_VM_TIMEOUT   seconds for the whole VM run            (default 1800)
 #   VCAN_VM_MEMORY    guest memory, qemu -m syntax             (default 1G)
 #   VCAN_VM_CPUS      guest CPU count                          (default 2)
 #   VCAN_VM_KERNEL    kernel image to boot                     (default: see pick_kernel)
@@ -24,7 +24,7 @@ set -euo pipefail
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${VENV:-$REPO/.venv}"
 PY="$VENV/bin/python"
-VM_TIMEOUT="${VCAN_VM_TIMEOUT:-900}"
+VM_TIMEOUT="${VCAN_VM_TIMEOUT:-1800}"
 VM_MEMORY="${VCAN_VM_MEMORY:-1G}"
 VM_CPUS="${VCAN_VM_CPUS:-2}"
 
