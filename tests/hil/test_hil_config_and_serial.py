@@ -75,7 +75,10 @@ def test_every_bad_config_exits_2_naming_the_key_before_any_frame(tmp_path):
 
 def test_serial_path_slcan_pty_lockstep_equals_sim(tmp_path):
     duration = 2.5  # (`smcd sim --json` fails on NaN metrics below 2 s)
-    run = run_hil(tmp_path, overrides=LOCKSTEP, interface="slcan", recorder=False,
+    # nothing is lost on a pty: a slow round trip on a loaded machine is waited for (the
+    # helper's 20 ms would count it a bad cycle, as a soak run beside a VM did, 11 of 2500)
+    slow_ok = deep_merge(LOCKSTEP, {"daemon": {"lockstep_wait_s": 2.0}})
+    run = run_hil(tmp_path, overrides=slow_ok, interface="slcan", recorder=False,
                   duration=duration, daemon_ok=(0,))
     assert run.cfg.bus.interface == "slcan" and run.cfg.bus.channel.startswith("/dev/")
     s = run.stats["stats"]
