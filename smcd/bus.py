@@ -244,10 +244,11 @@ class BusSet:
     """The buses of one arm behind `CanBus`'s interface (what the daemon, the recorder and
     the emulator use): `send` puts each frame on the bus its `Frame.bus` names; one reader
     thread per bus queues what it receives, and `poll` (or `start`'s dispatcher thread)
-    dispatches it, tagged with its bus, on one thread in arrival order. Handlers and
-    observers subscribe on every bus; `parts` are the buses in order (each its own counters
-    and name). A bus's failure is the set's: a dead reader makes `receiver_alive` False and
-    `poll` raise, and `consecutive_tx_failures` is the worst bus's."""
+    dispatches it, tagged with its bus, on one thread in arrival order. Handlers subscribe
+    on every bus; an observer (a recorder) goes on each of `parts`, the buses in order (each
+    its own counters and name), so it knows each frame's bus. A bus's failure is the set's:
+    a dead reader makes `receiver_alive` False and `poll` raise, and
+    `consecutive_tx_failures` is the worst bus's."""
 
     def __init__(self, parts: Sequence[CanBus]) -> None:
         if not parts:
@@ -256,7 +257,6 @@ class BusSet:
         for k, p in enumerate(self.parts):
             p.index = k
         self.name = "+".join(p.name for p in self.parts)
-        self.observers: _Observers = _Observers(self.parts)
         self._queue: queue.SimpleQueue[tuple[int, can.Message]] = queue.SimpleQueue()
         self._readers: list[threading.Thread] = []
         self._dispatcher: threading.Thread | None = None
@@ -381,21 +381,6 @@ class BusSet:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-class _Observers(list):
-    """`BusSet.observers`: an observer appended here watches every bus (one that needs to
-    know which bus appends to each of `BusSet.parts` instead, as the daemon's recording
-    does)."""
-
-    def __init__(self, parts: Sequence[CanBus]) -> None:
-        super().__init__()
-        self._parts = parts
-
-    def append(self, obs: Callable[[can.Message, bool], None]) -> None:
-        super().append(obs)
-        for p in self._parts:
-            p.observers.append(obs)
 
 
 def open_buses(cfgs: Sequence[Any], filters: Sequence[list[dict] | None],

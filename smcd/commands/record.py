@@ -95,7 +95,7 @@ def record(cfg: Any, output: Path, *, stop: threading.Event, duration: float | N
     """
     import functools
 
-    from ..bus import CanBus, open_buses
+    from ..bus import BusSet, CanBus, open_buses
     from ..config import factory
     from ..recorder import RecorderThread
     from ..recorder import schemas as sc
@@ -126,7 +126,7 @@ def record(cfg: Any, output: Path, *, stop: threading.Event, duration: float | N
     if dbc is not None:
         w.add_dbc(dbc(list(dict.fromkeys(j.node_id for j in cfg.bus.joints))))  # buses alike
     sniffer = Sniffer(rec, cfg.bus.channel, controller, drive, rec.writer.joint_names)
-    for part in getattr(can_bus, "parts", (can_bus,)):
+    for part in can_bus.parts if isinstance(can_bus, BusSet) else (can_bus,):
         part.observers.append(functools.partial(sniffer.raw, bus_name=part.name))
     can_bus.subscribe(None, sniffer.decode)
     rec.start()
