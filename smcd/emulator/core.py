@@ -479,8 +479,7 @@ class Emulator:
         for s in F.by_kind["silence"]:
             if t >= s.at and s.hits(j):
                 F.count(s, t, f"joint {j + 1} silent" if s.joint is not None else
-                        f"{s.text.partition(':')[2].partition('@')[0]} silent" if s.joints
-                        else "all silent")
+                        f"bus {s.bus} silent" if s.bus else "all silent")
                 return True
         return False
 

@@ -52,6 +52,7 @@ class FaultSpec:
     at: float = 0.0
     text: str = ""
     joints: tuple[int, ...] = ()
+    bus: str | None = None  # the bus whose drives `joints` are
 
     def hits(self, j: int) -> bool:
         """The fault acts on joint `j` (0-based)."""
@@ -90,7 +91,7 @@ def parse_fault(text: str, n_joints: int = 2, where: str = "--fault",
             j = int(arg)
         except ValueError:
             if kind == "silence" and buses and arg in buses:
-                return FaultSpec(kind, 0.0, None, at, s, tuple(buses[arg]))
+                return FaultSpec(kind, 0.0, None, at, s, tuple(buses[arg]), arg)
             if kind == "silence" and buses and len(buses) > 1:
                 raise ConfigError(where, f"{text!r}: JOINT must be an integer or a bus: "
                                   f"{', '.join(buses)}") from None

@@ -25,24 +25,36 @@ TWO_BUSES = {"bus": {"name": "left", "channel": "can0", "joints": [
     "buses": [{"name": "right", "channel": "can1"}]}
 
 
+def last_answered(frames) -> int:
+    """The cycle of the SYNC that a bus's last feedback frame answered (a retried SYNC's
+    second answer counts once)."""
+    ids = frames["arbitration_id"]
+    last = np.flatnonzero(ids == L.feedback_id(1))[-1]
+    syncs = np.flatnonzero(ids == L.ID_SYNC)
+    return int.from_bytes(bytes(frames["data"][syncs[syncs < last][-1]][:4]), "little")
+
+
 def test_two_buses_the_same_node_id_each_joint_on_its_own_bus(tmp_path):
-    run = run_hil(tmp_path, overrides=deep_merge(LOCKSTEP, TWO_BUSES), duration=0.5)
-    assert run.stats["faults"] == [] and run.stats["stats"]["cycles"] == 500
+    # nothing is lost here: a slow round trip on a loaded machine is waited for, not retried
+    # (a retried SYNC's second answers would be rejected as STALE, or later as CRC_MISMATCH)
+    patient = {"daemon": {"lockstep_wait_s": 5.0, "lockstep_retry_s": 5.0}}
+    run = run_hil(tmp_path, overrides=deep_merge(deep_merge(LOCKSTEP, TWO_BUSES), patient),
+                  duration=0.5)
     s = run.stats["stats"]
-    # nothing rejected but the second answers to a retried SYNC (a slow round trip on a
-    # loaded machine: lockstep asks again after lockstep_retry_s), one per joint per retry
-    assert set(s["rejections"]) <= {"STALE"}, s["rejections"]
-    assert s["rejections"].get("STALE", 0) <= 2 * s["lockstep_retries"], s
+    assert run.stats["faults"] == [] and s["cycles"] == 500 and s["bad_cycles"] == 0
+    assert s["rejections"] == {}, s["rejections"]
     frames = run.bus_recording.frames
     assert set(frames) == {"left", "right"}  # the recorder keeps each frame's bus
-    for name in ("left", "right"):  # one SYNC, one feedback and one torque frame per cycle
+    for name in ("left", "right"):  # one SYNC and one feedback per cycle
         ids = frames[name]["arbitration_id"]
-        for fid in (L.ID_SYNC, L.feedback_id(1), L.torque_id(1)):
-            assert 500 <= (ids == fid).sum() <= 510, (name, hex(fid), (ids == fid).sum())
+        for fid in (L.ID_SYNC, L.feedback_id(1)):
+            assert (ids == fid).sum() == 500, (name, fid, (ids == fid).sum())
         assert not np.isin(ids, [L.feedback_id(2), L.torque_id(2)]).any()
     tt = run.torque()
-    for j, name in enumerate(("left", "right")):  # each bus's torques are its joint's
+    for j, name in enumerate(("left", "right")):  # each bus's torques are its joint's, one
+        #                                           enabled command per cycle
         assert (tt.joint == j).sum() == (frames[name]["arbitration_id"] == L.torque_id(1)).sum()
+        assert (tt.enable & (tt.joint == j)).sum() == 500, name
     assert run.daemon_recording.frames.keys() == {"left", "right"}
     # `smcd report` of the independent recording: frames and load per bus (the load at the
     # wall-clock rate lockstep ran at, from the bit rates of the config it recorded)
@@ -56,9 +68,11 @@ def test_two_buses_the_same_node_id_each_joint_on_its_own_bus(tmp_path):
 
 def test_a_silent_bus_faults_the_arm_zero_then_no_torque_on_every_bus(tmp_path):
     timeout_periods = 5
+    # a slow round trip before the silence is waited for, not retried (a late answer would
+    # blur which cycle the bus last answered); each silent cycle waits 0.5 s
     cfg = deep_merge(deep_merge(LOCKSTEP, TWO_BUSES), {"daemon": {
         "feedback_timeout_ms": timeout_periods * 1e3 * PERIOD, "max_bad_cycles": 100,
-        "fault_zero_cycles": 10}})
+        "fault_zero_cycles": 10, "lockstep_wait_s": 0.5, "lockstep_retry_s": 0.5}})
     run = run_hil(tmp_path, overrides=cfg, faults=("silence:right@1.0",), duration=1.5,
                   daemon_ok=(4,))
     (f,) = run.stats["faults"]
@@ -66,11 +80,11 @@ def test_a_silent_bus_faults_the_arm_zero_then_no_torque_on_every_bus(tmp_path):
     assert "joint2" in f["detail"], f  # the joint on the silent bus
     assert run.emulator["faults"]["silence"] > 0
     frames = run.bus_recording.frames
-    fb = frames["right"]["arbitration_id"] == L.feedback_id(1)
-    assert 990 <= fb.sum() <= 1002, fb.sum()  # the right bus answered until 1.0 s
-    assert fb.sum() + timeout_periods - 2 <= f["cycle"] <= fb.sum() + timeout_periods + 1
+    k_right, k_left = last_answered(frames["right"]), last_answered(frames["left"])
+    assert 990 <= k_right <= 1002, k_right  # the right bus answered until 1.0 s
+    assert k_right + timeout_periods - 2 <= f["cycle"] <= k_right + timeout_periods + 1, f
     # the left bus went on answering: the fault is the silent bus's, not the arm's timing
-    assert (frames["left"]["arbitration_id"] == L.feedback_id(1)).sum() >= f["cycle"] - 2
+    assert k_left >= f["cycle"] - 2, (k_left, f)
     t_fault = run.fault_ns()
     tt = run.torque()
     after = tt.t_ns > t_fault
