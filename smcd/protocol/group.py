@@ -61,11 +61,10 @@ class _Group:
         self.name = type(self.parts[0]).name
 
     def _local(self, joint: int) -> tuple[int, int]:
-        try:
+        """(bus, the joint's index on it) of the arm's joint `joint`."""
+        if isinstance(joint, int) and 0 <= joint < self.n_joints:
             return self.where[joint]
-        except (IndexError, TypeError):
-            raise EncodeError(f"joint {joint!r} is not one of the arm's "
-                              f"{self.n_joints}") from None
+        raise EncodeError(f"joint {joint!r} is not one of the arm's {self.n_joints}")
 
     def _decode(self, frame: Frame) -> Any:
         b = frame.bus

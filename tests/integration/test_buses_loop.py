@@ -16,7 +16,9 @@ from smcd.daemon import Daemon
 from smcd.emulator import start_in_thread
 from smcd.protocol import smcd_layout as L
 
-LOCKSTEP = {"daemon": {"timing": "lockstep", "lockstep_wait_s": 0.5},
+# nothing is lost in process: a slow round trip on a loaded machine is waited for, never
+# retried, so the counts below are exact
+LOCKSTEP = {"daemon": {"timing": "lockstep", "lockstep_wait_s": 5.0, "lockstep_retry_s": 5.0},
             "emulator": {"mode": "lockstep", "wall_watchdog_ms": 5000.0}}
 
 

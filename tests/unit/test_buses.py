@@ -253,3 +253,12 @@ def test_the_group_keeps_buses_apart_for_the_streaming_profiles(profile):
         cmd = drive.decode(f)
         assert isinstance(cmd, TorqueCommand) and cmd.joint == f.bus
         assert cmd.torque == pytest.approx(tau, abs=0.05)
+
+
+def test_a_joint_outside_the_arm_is_an_encode_error():
+    from smcd.protocol import EncodeError
+
+    ctrl, _ = group()
+    for joint in (-1, 3, "1"):
+        with pytest.raises(EncodeError, match="not one of the arm's 3"):
+            ctrl.encode_torque(joint, 0.0)
