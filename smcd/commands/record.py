@@ -149,6 +149,7 @@ def record(cfg: Any, output: Path, *, stop: threading.Event, duration: float | N
                 break
             stop.wait(left)
     finally:
+        _drain(can_bus, sniffer, time.time())
         can_bus.close()  # joins the receive thread: no more frames after this
         seconds = time.monotonic() - t0
         sniffer.finish()
@@ -159,6 +160,27 @@ def record(cfg: Any, output: Path, *, stop: threading.Event, duration: float | N
         dict(sniffer.rejected), rec.dropped, rec.write_errors,
         output.stat().st_size if output.exists() else 0, seconds,
         f"{type(err).__name__}: {err}" if err is not None else None)
+
+
+DRAIN_S = 2.0  # the longest a stop waits for a receiver that lags behind the bus
+QUIET_S = 0.2  # ... or until the bus has been quiet this long
+
+
+def _drain(can_bus: Any, sniffer: Any, t_stop: float) -> None:
+    """Before closing: keep receiving until a frame stamped at or after `t_stop` (Unix time,
+    as socketcand and SocketCAN stamp frames) came, the bus was quiet for QUIET_S, or
+    DRAIN_S passed. A receiver behind a busy bus (a loaded host) still holds frames from
+    before the stop in its socket; they are the recording's."""
+    end = time.monotonic() + DRAIN_S
+    seen = sniffer.frames
+    quiet_until = time.monotonic() + QUIET_S
+    while can_bus.receiver_alive and sniffer.newest_s < t_stop:
+        now = time.monotonic()
+        if now >= end or now >= quiet_until:
+            return
+        time.sleep(0.01)
+        if sniffer.frames != seen:
+            seen, quiet_until = sniffer.frames, time.monotonic() + QUIET_S
 
 
 def run(args: argparse.Namespace) -> int:

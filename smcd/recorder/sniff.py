@@ -71,6 +71,7 @@ class Sniffer:
         self._stamp = 0
         self._drive_state: list[tuple[int, int] | None] = [None] * n
         self.frames = 0
+        self.newest_s = 0.0  # the newest frame's own timestamp [s]
         self.error_frames = 0
         self.decoded: dict[str, int] = {}
         self.rejected: dict[str, int] = {}
@@ -89,6 +90,8 @@ class Sniffer:
     def raw(self, msg: Any, tx: bool, bus_name: str | None = None) -> None:
         """Record `msg` raw on `bus_name`'s channel (default: the sniffer's bus)."""
         self.frames += 1
+        if msg.timestamp > self.newest_s:
+            self.newest_s = msg.timestamp
         if msg.is_error_frame:
             self.error_frames += 1
         self.rec.frame(self._t_ns(msg.timestamp), bus_name or self.bus_name, tx, msg)
