@@ -227,12 +227,6 @@ def bus_load_lines(cfg: Config) -> list[tuple[Any, Any, str]]:
     return out
 
 
-def bus_load_line(cfg: Config) -> tuple[Any, str]:
-    """The first bus's load and its line (`bus_load_lines`: every bus's)."""
-    _, load, line = bus_load_lines(cfg)[0]
-    return load, line
-
-
 def _bus_load(cfg: Config) -> None:
     for part, load, line in bus_load_lines(cfg):
         limit = part.section.max_load

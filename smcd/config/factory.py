@@ -238,10 +238,6 @@ def bus_loads(cfg: Config) -> list[tuple[BusPart, Any]]:
             for p, r in zip(bus_parts(cfg), roles, strict=True)]
 
 
-def bus_load(cfg: Config):
-    """The first bus's load (`bus_loads` for every bus)."""
-    return bus_loads(cfg)[0][1]
-
 
 def plant(cfg: Config) -> Plant:
     p = cfg.plant
