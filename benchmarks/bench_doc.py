@@ -200,7 +200,8 @@ def render(res: dict) -> str:
     live = res.get("live") or {}
     if live.get("ratio") is not None:
         targets.append(("live view: a stuck client and 50 more cost <= 10 % of the loop's "
-                        "lateness p99",
+                        f"lateness p99 ({live.get('pacing', 'spin')} pacing, spin_us "
+                        f"{_f(live.get('spin_us', 100.0), 0)})",
                         f"{_f(live['lateness_p99_us_clients'])} vs "
                         f"{_f(live['lateness_p99_us_no_clients'])} us "
                         f"({_f((live['ratio'] - 1) * 100, 0)} %)", live["ratio"] <= 1.10))
@@ -342,15 +343,18 @@ def render(res: dict) -> str:
             f"{_f(mj['mujoco_2dof_plant_advance_us'])} / "
             f"{_f(mj['mujoco_6dof_plant_advance_us'])} us | median of {mj['runs']} x "
             f"{mj['periods_per_run']} periods |")
-    if live.get("ratio") is not None:
+    for pacing, lv in (live.get("pacings") or {"spin": live}).items():
+        if lv.get("ratio") is None:
+            continue
         lines.append(
-            f"| live view + metrics, a stuck client and 50 more: loop lateness p99 | "
-            f"{_f(live['lateness_p99_us_clients'])} us | no clients "
-            f"{_f(live['lateness_p99_us_no_clients'])} us (ratio {_f(live['ratio'], 2)}); "
-            f"p99.9 {_f(live.get('lateness_p999_us_clients'))} vs "
-            f"{_f(live.get('lateness_p999_us_no_clients'))} us; per run p99 "
-            f"{live.get('lateness_p99_us_per_run')}; runs without a fault "
-            f"{live.get('runs_without_faults')} | median of "
+            f"| live view + metrics, a stuck client and 50 more: loop lateness p99, {pacing} "
+            f"pacing (spin_us {_f(lv.get('spin_us', 100.0), 0)}) | "
+            f"{_f(lv['lateness_p99_us_clients'])} us | no clients "
+            f"{_f(lv['lateness_p99_us_no_clients'])} us (ratio {_f(lv['ratio'], 2)}); "
+            f"p99.9 {_f(lv.get('lateness_p999_us_clients'))} vs "
+            f"{_f(lv.get('lateness_p999_us_no_clients'))} us; per run p99 "
+            f"{lv.get('lateness_p99_us_per_run')}; runs without a fault "
+            f"{lv.get('runs_without_faults')} | median of "
             f"{live['runs']} x {_f(live['duration_s'], 0)} s, alternating |")
     lines += [
         *_recorder_rows(rec),

@@ -8,10 +8,20 @@ never reads; one second in, 50 clients connect at once, subscribe to the joint s
 every second. Both variants are placed as `run.py` places the 60 s loop (on two or more
 CPUs): the daemon's loop alone on CPU 1 (`daemon.cpu_affinity`, so its writer process and
 live server run on CPU 0), the emulator and the clients on CPU 0, as viewers on other
-machines would be. Runs alternate between the two variants; reported are the medians over the
-runs of the daemon's own lateness p99 (`--stats-json`), and the ratio. Target: <= 1.10.
-A run that latches a fault (a loaded machine) is listed with its fault; the medians are of
-the runs without one (of all runs if none is clean).
+machines would be.
+
+Two pacings, each with and without clients:
+- `sleep` (`spin_us: 0`): the loop sleeps to each deadline, so its lateness p99 is the host's
+  wake-up latency (tens of microseconds), which is where a cost of the clients (CPU, caches,
+  the GIL, interrupts) would show. The target is judged here: ratio <= 1.10.
+- `spin` (the shipped `spin_us: 100`): the loop spins the last 100 us, so its p99 sits at the
+  histogram's 0.1 us floor with or without clients; a ratio of two floor bins says nothing,
+  so this pacing is reported (p99, p99.9, overruns) but not judged by ratio.
+
+Runs alternate between the four variants; reported are the medians over the runs of the
+daemon's own lateness p99 (`--stats-json`), and their ratio. A run that latches a fault (a
+loaded machine) is listed with its fault; the medians are of the runs without one (of all
+runs if none is clean).
 
     python benchmarks/bench_live.py [--duration 10] [--runs 3]
 """
@@ -115,8 +125,16 @@ def _clients(live_url: str, metrics_url: str, stop: threading.Event) -> dict[str
             "scrapes": scrapes}
 
 
-def one_run(workdir: Path, seconds: float, with_clients: bool) -> dict[str, Any]:
-    with Hil(workdir, overrides=OVERRIDES) as hil:
+#: pacing -> the daemon's spin_us (100: the shipped default)
+PACINGS = {"sleep": 0.0, "spin": 100.0}
+JUDGED = "sleep"
+
+
+def one_run(workdir: Path, seconds: float, with_clients: bool,
+            spin_us: float = PACINGS["spin"]) -> dict[str, Any]:
+    overrides = {k: dict(v) for k, v in OVERRIDES.items()}
+    overrides["daemon"]["spin_us"] = spin_us
+    with Hil(workdir, overrides=overrides) as hil:
         emu = hil.start_emulator(mode="realtime")
         daemon = hil.start_daemon(timing="realtime", duration=seconds,
                                   record=workdir / "daemon.mcap",
@@ -148,26 +166,13 @@ def one_run(workdir: Path, seconds: float, with_clients: bool) -> dict[str, Any]
             "faults": [f["cause"] for f in st["faults"]], **seen}
 
 
-def run(seconds: float = 10.0, runs: int = 3) -> dict[str, Any]:
-    """Alternate `runs` runs of each variant; medians of the lateness p99 and their ratio."""
-    res: dict[str, list[dict[str, Any]]] = {"no_clients": [], "clients": []}
-    with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
-        for i in range(runs):
-            for name in ("no_clients", "clients"):
-                r = one_run(Path(tmp) / f"{name}-{i}", seconds, name == "clients")
-                res[name].append(r)
-                print(f"run {i} {name:10s}: lateness p99 {r['lateness_p99_us']:7.1f} us, "
-                      f"p99.9 {r['lateness_p999_us']:7.1f} us, "
-                      f"{r['overruns']} overruns, {r['cycles']} cycles, recorder dropped "
-                      f"{r['recorder_dropped']}, faults {r['faults']}"
-                      + (f", {r['clients_ok']} clients, {r['client_errors']} failed, "
-                         f"{r['scrapes']} scrapes" if name == "clients" else ""), flush=True)
+def _summary(res: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """Medians over the runs of one pacing (with and without clients) and their ratio."""
     # a run that latched a fault stopped recording lateness early: medians of the others
     clean = {k: [r for r in v if not r["faults"]] or v for k, v in res.items()}
     p99 = {k: statistics.median(r["lateness_p99_us"] for r in v) for k, v in clean.items()}
     p999 = {k: statistics.median(r["lateness_p999_us"] for r in v) for k, v in clean.items()}
     return {
-        "runs": runs, "duration_s": seconds,
         "lateness_p99_us_no_clients": p99["no_clients"],
         "lateness_p99_us_clients": p99["clients"],
         "ratio": p99["clients"] / p99["no_clients"] if p99["no_clients"] else None,
@@ -185,8 +190,32 @@ def run(seconds: float = 10.0, runs: int = 3) -> dict[str, Any]:
         "lateness_p999_us_per_run": {k: [r["lateness_p999_us"] for r in v]
                                      for k, v in res.items()},
         "overruns_per_run": {k: [r["overruns"] for r in v] for k, v in res.items()},
-        "load": os.getloadavg()[0],
     }
+
+
+def run(seconds: float = 10.0, runs: int = 3) -> dict[str, Any]:
+    """Alternate `runs` runs of each variant (both pacings, with and without clients). The
+    top-level keys are the judged pacing's (`pacing`, `spin_us`); `pacings` has both."""
+    res: dict[str, dict[str, list[dict[str, Any]]]] = {
+        p: {"no_clients": [], "clients": []} for p in PACINGS}
+    with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
+        for i in range(runs):
+            for pacing, spin_us in PACINGS.items():
+                for name in ("no_clients", "clients"):
+                    r = one_run(Path(tmp) / f"{pacing}-{name}-{i}", seconds,
+                                name == "clients", spin_us)
+                    res[pacing][name].append(r)
+                    print(f"run {i} {pacing:5s} {name:10s}: lateness p99 "
+                          f"{r['lateness_p99_us']:7.1f} us, p99.9 {r['lateness_p999_us']:7.1f} "
+                          f"us, {r['overruns']} overruns, {r['cycles']} cycles, recorder "
+                          f"dropped {r['recorder_dropped']}, faults {r['faults']}"
+                          + (f", {r['clients_ok']} clients, {r['client_errors']} failed, "
+                             f"{r['scrapes']} scrapes" if name == "clients" else ""),
+                          flush=True)
+    pacings = {p: {"spin_us": s, **_summary(v)} for p, s, v in
+               ((p, PACINGS[p], res[p]) for p in PACINGS)}
+    return {"runs": runs, "duration_s": seconds, "pacing": JUDGED, **pacings[JUDGED],
+            "pacings": pacings, "load": os.getloadavg()[0]}
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -197,15 +226,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     t0 = time.monotonic()
     r = run(args.duration, args.runs)
     print(f"\n{args.runs} runs of {args.duration:g} s each variant, 1 kHz realtime; medians:")
-    print(f"  lateness p99 without clients  {r['lateness_p99_us_no_clients']:7.1f} us")
-    print(f"  lateness p99 with clients     {r['lateness_p99_us_clients']:7.1f} us")
-    print(f"  ratio                          {r['ratio']:.3f} (target <= 1.10)")
-    print(f"  lateness p99.9 without / with  {r['lateness_p999_us_no_clients']:.1f} / "
-          f"{r['lateness_p999_us_clients']:.1f} us")
-    print(f"  runs without a fault           {r['runs_without_faults']}")
-    print(f"  overruns {r['overruns_no_clients']} / {r['overruns_clients']}, recorder dropped "
-          f"{r['recorder_dropped']}, client errors {r['client_errors']}, "
-          f"load {r['load']:.1f}, {time.monotonic() - t0:.0f} s")
+    for pacing, p in r["pacings"].items():
+        judged = " (target <= 1.10)" if pacing == r["pacing"] else " (not judged: floor)"
+        print(f"  {pacing} pacing, spin_us {p['spin_us']}:")
+        print(f"    lateness p99 without / with clients  {p['lateness_p99_us_no_clients']:.1f}"
+              f" / {p['lateness_p99_us_clients']:.1f} us, ratio "
+              + (f"{p['ratio']:.3f}" if p["ratio"] is not None else "-") + judged)
+        print(f"    lateness p99.9 without / with        {p['lateness_p999_us_no_clients']:.1f}"
+              f" / {p['lateness_p999_us_clients']:.1f} us")
+        print(f"    runs without a fault {p['runs_without_faults']}, overruns "
+              f"{p['overruns_no_clients']} / {p['overruns_clients']}, recorder dropped "
+              f"{p['recorder_dropped']}, client errors {p['client_errors']}")
+    print(f"  load {r['load']:.1f}, {time.monotonic() - t0:.0f} s")
     return r
 
 
