@@ -212,8 +212,7 @@ def run(seconds: float = 10.0, runs: int = 3) -> dict[str, Any]:
                           + (f", {r['clients_ok']} clients, {r['client_errors']} failed, "
                              f"{r['scrapes']} scrapes" if name == "clients" else ""),
                           flush=True)
-    pacings = {p: {"spin_us": s, **_summary(v)} for p, s, v in
-               ((p, PACINGS[p], res[p]) for p in PACINGS)}
+    pacings = {p: {"spin_us": PACINGS[p], **_summary(res[p])} for p in PACINGS}
     return {"runs": runs, "duration_s": seconds, "pacing": JUDGED, **pacings[JUDGED],
             "pacings": pacings, "load": os.getloadavg()[0]}
 
