@@ -468,10 +468,36 @@ class TorqueTraffic:
     torque: Any  # float array [N m]
     enable: Any  # bool array
     undecodable: int = 0  # controller frames the drive role rejected (CRC, range)
+    key: list[tuple[int, int, bytes]] = field(default_factory=list)  # (bus, id, payload)
 
     def after(self, t_ns: int) -> tuple[int, float | None]:
         """How many torque frames are stamped after `t_ns`, and their max |torque|."""
         m = self.t_ns > t_ns
+        n = int(m.sum())
+        return n, (float(abs(self.torque[m]).max()) if n else None)
+
+    def after_sent(self, sent: TorqueTraffic, t_ns: int) -> tuple[int, float | None]:
+        """Like `after`, for an independent recording of the bus (this one) judged by bus
+        order, not by its own receive stamps: on each bus, the frames from the first one that
+        `sent` (the sender's own record, on the clock of `t_ns`) sent after `t_ns`, found by
+        id and payload (the one stamped nearest). A recorder that lags stamps frames sent
+        before `t_ns` after it; a bus where `sent` has nothing after `t_ns` falls back to the
+        stamps."""
+        import numpy as np
+
+        m = self.t_ns > t_ns
+        for bus in {k[0] for k in self.key}:
+            on_bus = np.array([k[0] == bus for k in self.key], bool)
+            first = next((i for i, k in enumerate(sent.key)
+                          if k[0] == bus and sent.t_ns[i] > t_ns), None)
+            if first is None:
+                continue
+            match = [i for i, k in enumerate(self.key) if k == sent.key[first]]
+            if not match:
+                continue
+            start = min(match, key=lambda i: abs(int(self.t_ns[i]) - int(sent.t_ns[first])))
+            m[on_bus] = False
+            m[start:] |= on_bus[start:]
         n = int(m.sum())
         return n, (float(abs(self.torque[m]).max()) if n else None)
 
@@ -486,6 +512,7 @@ def torque_traffic(recording: Any, cfg: Any) -> TorqueTraffic:
     drive = factory.drive_profile(cfg)
     names = [p.name for p in factory.bus_parts(cfg)]  # a recording's channel per bus
     t, j, tau, en = [], [], [], []
+    key: list[tuple[int, int, bytes]] = []
     bad = 0
     for channel, frames in recording.frames.items():
         bus = names.index(channel) if channel in names else 0
@@ -508,10 +535,11 @@ def torque_traffic(recording: Any, cfg: Any) -> TorqueTraffic:
                     bad += err.reason.name not in ("UNKNOWN_ID", "UNHANDLED")
                     continue
             if isinstance(msg, TorqueCommand):
+                key.append((bus, f.arbitration_id, f.data))
                 t.append(int(row["t_ns"]))
                 j.append(msg.joint)
                 tau.append(msg.torque)
                 en.append(msg.enable)
     return TorqueTraffic(np.array(t, np.int64), np.array(j, int), np.array(tau, float),
-                         np.array(en, bool), bad)
+                         np.array(en, bool), bad, key)
 

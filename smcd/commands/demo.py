@@ -148,7 +148,17 @@ def analyse(cfg: Any, daemon_mcap: Path, bus_mcap: Path, stats: dict[str, Any],
     bus = read_recording(bus_mcap)
     traffic = torque_traffic(bus, cfg)
     t_fault = fault_time_ns(recording)
-    n_after, max_after = traffic.after(t_fault) if t_fault is not None else (None, None)
+    n_after, max_after = None, None
+    if t_fault is not None:
+        # on the bus by bus order from the daemon's first frame after its FAULT (the
+        # independent recorder's own stamps lag under load), and in the daemon's own record
+        # by its clock, the fault's; the worse of the two
+        sent = torque_traffic(recording, cfg)
+        n_after, max_after = traffic.after_sent(sent, t_fault)
+        n_own, max_own = sent.after(t_fault)
+        if max_own is not None and (max_after is None or max_own > max_after):
+            max_after = max_own
+        n_after = max(n_after, n_own)
     result: dict[str, Any] = dict(report)
     result["report_faults"] = report["faults"]
     result["faults"] = [{"t": f["t"], "state": f["state"], "from": f["from"],
