@@ -111,14 +111,17 @@ def run_hil(workdir: Path, *, overrides: dict | None = None, mode: str = "lockst
 def demo_tracks_sim(workdir: Path, base: dict, duration: float) -> tuple[dict, Path]:
     """`smcd sim` and a lockstep `smcd demo` of `base` for `duration` s: the demo has no
     fault, runs every cycle, and each joint's RMSE after 2 s is within 2 % of the sim's.
-    Returns the demo's JSON report and its output directory."""
+    Returns the demo's JSON report and its output directory. The drives' wall-clock backstop
+    is relaxed as in LOCKSTEP: a host stall of the daemon beside other load must not fault a
+    test of tracking."""
     import pytest
     import yaml
 
     from smcd.hil import deep_merge
 
     cfg = workdir / "demo.yaml"
-    cfg.write_text(yaml.safe_dump(deep_merge(base, {"sim": {"duration": duration}})))
+    cfg.write_text(yaml.safe_dump(deep_merge(base, {
+        "sim": {"duration": duration}, "emulator": dict(LOCKSTEP["emulator"])})))
     ref = json.loads(smcd("sim", "--config", str(cfg), "--json").stdout)
     out = workdir / "demo"
     r = json.loads(smcd("demo", "--config", str(cfg), "--duration", str(duration), "--out",

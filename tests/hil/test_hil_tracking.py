@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 import yaml
-from hil_helpers import REALTIME, run_hil, smcd
+from hil_helpers import LOCKSTEP, REALTIME, run_hil, smcd
 
 from smcd.recorder.report import build_report
 
@@ -22,7 +22,7 @@ def sim(tmp_path_factory):
     """`smcd sim --json` with the emulator's sensor model and the frames' quantisation."""
     d = tmp_path_factory.mktemp("sim")
     cfg = d / "paper.yaml"
-    cfg.write_text(yaml.safe_dump({"emulator": {"sim_sensor": True},
+    cfg.write_text(yaml.safe_dump({"emulator": {"sim_sensor": True, **LOCKSTEP["emulator"]},
                                    "sim": {"duration": DURATION}}))
     return cfg, json.loads(smcd("sim", "--config", str(cfg), "--json").stdout)
 
