@@ -1,6 +1,6 @@
 """`smcd ctl move` against a daemon that drives the emulator in a separate process: the move is
 planned beside the loop, which keeps its cycle, so neither the daemon's feedback watchdogs
-nor the emulated drives' command watchdog (80 ms here) trip, in realtime and in lockstep."""
+nor the emulated drives' command watchdog (250 ms here) trip, in realtime and in lockstep."""
 
 from __future__ import annotations
 
@@ -29,15 +29,17 @@ def ctl(sock, *args):
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
 def test_moves_during_a_run_do_not_trip_any_watchdog(tmp_path, mode):
     sock = tmp_path / "ctl.sock"
-    # the drives' command watchdog at 80 ms in both modes (LOCKSTEP relaxes the wall-clock
-    # one for other tests): below the 90-200 ms a move planned on the loop thread stalled
-    # it, above what a loaded machine stalls the emulator or the daemon now and then. In
-    # realtime the daemon's own feedback watchdogs are relaxed further than REALTIME: a
-    # stalled loop still trips the drives' watchdog first.
-    relax = {"max_bad_cycles": 200, "feedback_timeout_ms": 250.0} if mode == "realtime" else {}
+    # The drives' command watchdog at 250 ms: above the 109 ms a SCHED_FIFO daemon was once
+    # stalled by the host beside a CPU hog (its own wake-up lateness), below nothing a move
+    # should cost. That a move is planned off the loop thread, which once stalled it for
+    # 90-200 ms, is checked on its own without the host's scheduling in it
+    # (tests/integration/test_daemon_control.py). In realtime the daemon's feedback watchdogs
+    # are relaxed further: a stalled loop still trips the drives' watchdog first.
+    wd_ms = 250.0
+    relax = {"max_bad_cycles": 500, "feedback_timeout_ms": 400.0} if mode == "realtime" else {}
     over = merge(REALTIME if mode == "realtime" else LOCKSTEP,
                  {"daemon": {"move_max_velocity": 3.0, "move_max_acceleration": 10.0, **relax},
-                  "emulator": {"drive_watchdog_ms": 80.0, "wall_watchdog_ms": 80.0}})
+                  "emulator": {"drive_watchdog_ms": wd_ms, "wall_watchdog_ms": wd_ms}})
     answers = []
     with Hil(tmp_path, overrides=over) as hil:
         hil.start_emulator(mode=mode)

@@ -297,3 +297,33 @@ def test_recording_in_a_read_only_directory_exits_1_not_3(tmp_path):
     assert r.returncode == 1, r.stderr
     assert len(lines) == 1 and lines[0].startswith("error: cannot open recording"), lines
     assert "Read-only file system" in lines[0] or "Permission denied" in lines[0]
+
+
+def test_the_loop_keeps_cycling_while_a_move_is_planned(daemon, monkeypatch):
+    """A move is planned off the loop thread: a planner held until the loop has run 100 more
+    cycles still gets its move swapped in. Planned on the loop thread, the loop would stop for
+    as long as the plan took (which once cost 90-200 ms) and the planner here would never see
+    the cycles. This is the logic the realtime HIL move test checks against the drives'
+    watchdog, without depending on how the host schedules."""
+    import smcd.daemon.requests as requests_mod
+
+    h, path = daemon
+    d = h.daemon
+    seen: list[int] = []
+
+    def held_plan(*args, **kw):
+        if not seen:  # the first plan only (a replan further ahead is not held)
+            start = d.stats.cycles
+            end = time.monotonic() + 10.0
+            while d.stats.cycles < start + 100 and time.monotonic() < end:
+                time.sleep(0.001)
+            seen.append(d.stats.cycles - start)
+        return plan_move(*args, **kw)
+
+    plan_move = requests_mod.plan_move
+    monkeypatch.setattr(requests_mod, "plan_move", held_plan)
+    resp = request(path, {"cmd": "move", "to": [0.5, 0.2]})
+    assert seen and seen[0] >= 100, seen
+    assert resp["ok"], resp
+    assert list(d.live.active.goal) == [0.5, 0.2]
+    alive(h, path)
