@@ -30,9 +30,9 @@ def ctl(sock, *args):
 def test_moves_during_a_run_do_not_trip_any_watchdog(tmp_path, mode):
     sock = tmp_path / "ctl.sock"
     # The drives' command watchdog at 250 ms: above the 109 ms a SCHED_FIFO daemon was once
-    # stalled by the host beside a CPU hog (its own wake-up lateness), below nothing a move
-    # should cost. That a move is planned off the loop thread, which once stalled it for
-    # 90-200 ms, is checked on its own without the host's scheduling in it
+    # stalled by the host beside a CPU hog (its own wake-up lateness); a move costs the loop
+    # nothing. That a move is planned off the loop thread (planned on it, it once stalled it
+    # 90-200 ms) is checked on its own without the host's scheduling in it
     # (tests/integration/test_daemon_control.py). In realtime the daemon's feedback watchdogs
     # are relaxed further: a stalled loop still trips the drives' watchdog first.
     wd_ms = 250.0
