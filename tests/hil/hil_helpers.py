@@ -26,13 +26,16 @@ from smcd.recorder.reader import Recording, read_recording
 LOCKSTEP = {"daemon": {"lockstep_wait_s": 0.02}, "emulator": {"wall_watchdog_ms": 2000.0}}
 # Realtime at 1 kHz with three Python processes on two shared cores: 10 consecutive cycles
 # without feedback (the default FEEDBACK_LOST limit) and 20 ms stalls (the default
-# FEEDBACK_TIMEOUT) do happen under load, so scenarios that test something else allow 50
-# cycles and 100 ms; the watchdog tests set their own limits. The daemon's loop and the
+# FEEDBACK_TIMEOUT) do happen under load, so scenarios that test something else allow 500
+# cycles and 400 ms; the watchdog tests set their own limits. Beside a CPU hog the host once
+# stalled the SCHED_FIFO daemon 109 ms, and twice the daemon read the emulator's answers
+# late for 50 cycles in a row (the bus recording had them on time): in the 500 Hz
+# duplicate-frame attack, and under the 2000 frames/s flood. The daemon's loop and the
 # emulator run SCHED_FIFO, as on a real arm (docs/daemon.md), so a CPU-heavy process beside
 # the suite does not starve them; where the priority is refused (no CAP_SYS_NICE) both log
 # it and run at the normal priority.
 RT_PRIORITY = 50
-REALTIME = {"daemon": {"max_bad_cycles": 50, "feedback_timeout_ms": 100.0,
+REALTIME = {"daemon": {"max_bad_cycles": 500, "feedback_timeout_ms": 400.0,
                        "sched_priority": RT_PRIORITY},
             "emulator": {"sched_priority": RT_PRIORITY}}
 

@@ -34,11 +34,10 @@ def test_moves_during_a_run_do_not_trip_any_watchdog(tmp_path, mode):
     # nothing. That a move is planned off the loop thread (planned on it, it once stalled it
     # 90-200 ms) is checked on its own without the host's scheduling in it
     # (tests/integration/test_daemon_control.py). In realtime the daemon's feedback watchdogs
-    # are relaxed further: a stalled loop still trips the drives' watchdog first.
+    # (REALTIME: 400 ms) are above it: a stalled loop still trips the drives' watchdog first.
     wd_ms = 250.0
-    relax = {"max_bad_cycles": 500, "feedback_timeout_ms": 400.0} if mode == "realtime" else {}
     over = merge(REALTIME if mode == "realtime" else LOCKSTEP,
-                 {"daemon": {"move_max_velocity": 3.0, "move_max_acceleration": 10.0, **relax},
+                 {"daemon": {"move_max_velocity": 3.0, "move_max_acceleration": 10.0},
                   "emulator": {"drive_watchdog_ms": wd_ms, "wall_watchdog_ms": wd_ms}})
     answers = []
     with Hil(tmp_path, overrides=over) as hil:
