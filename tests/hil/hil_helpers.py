@@ -30,14 +30,15 @@ LOCKSTEP = {"daemon": {"lockstep_wait_s": 0.02}, "emulator": {"wall_watchdog_ms"
 # cycles and 400 ms; the watchdog tests set their own limits. Beside a CPU hog the host once
 # stalled the SCHED_FIFO daemon 109 ms, and twice the daemon read the emulator's answers
 # late for 50 cycles in a row (the bus recording had them on time): in the 500 Hz
-# duplicate-frame attack, and under the 2000 frames/s flood. The daemon's loop and the
-# emulator run SCHED_FIFO, as on a real arm (docs/daemon.md), so a CPU-heavy process beside
-# the suite does not starve them; where the priority is refused (no CAP_SYS_NICE) both log
-# it and run at the normal priority.
+# duplicate-frame attack, and under a 2000 frames/s flood, where the emulator was stalled
+# 70 ms; the drives' command watchdog is at 250 ms for the same reason (the SIGKILL test
+# sets its own). The daemon's loop and the emulator run SCHED_FIFO, as on a real arm
+# (docs/daemon.md), so a CPU-heavy process beside the suite does not starve them; where the
+# priority is refused (no CAP_SYS_NICE) both log it and run at the normal priority.
 RT_PRIORITY = 50
 REALTIME = {"daemon": {"max_bad_cycles": 500, "feedback_timeout_ms": 400.0,
                        "sched_priority": RT_PRIORITY},
-            "emulator": {"sched_priority": RT_PRIORITY}}
+            "emulator": {"sched_priority": RT_PRIORITY, "drive_watchdog_ms": 250.0}}
 
 
 @dataclass

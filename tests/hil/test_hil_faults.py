@@ -171,22 +171,25 @@ def test_rogue_node_spoofing_feedback_rejected(tmp_path, latch):
         assert run.stats["faults"] == [] and run.stats["stats"]["cycles"] == 1000
 
 
-def test_flood_of_unrelated_ids_filtered_loop_keeps_its_rate(tmp_path):
-    run = run_hil(tmp_path, overrides=REALTIME, mode="realtime", faults=("flood:2000",),
-                  duration=2.0, daemon_ok=(0,))
+def test_flood_of_unrelated_ids_filtered_before_the_dispatcher(tmp_path):
+    """Lockstep: the flood is emitted on the plant clock (2000 frames per scenario second),
+    so every run sees the same flood whatever the host does. In realtime beside a CPU hog
+    the emulator (flooding the bus and serving three socketcand clients) stalled 70 ms and
+    the daemon read its answers late for 50 cycles in a row while the bus recording had them
+    on time: that measures the machine, not the filter (docs/hil.md, Measured)."""
+    run = run_hil(tmp_path, overrides=LOCKSTEP, faults=("flood:2000",), duration=2.0,
+                  daemon_ok=(0,))
     s = run.stats["stats"]
     flood = run.emulator["faults"]["flood"]
     ids = run.bus_ids()
     on_bus = int(((ids >= 0x600) & (ids < 0x700)).sum())
-    print(f"flood: {flood} sent, {on_bus} on the recorded bus; cycles {s['cycles']}, overruns "
-          f"{s['overruns']}, bad {s['bad_cycles']}, rejections {s['rejections']}")
+    print(f"flood: {flood} sent, {on_bus} on the recorded bus; cycles {s['cycles']}, bad "
+          f"{s['bad_cycles']}, rejections {s['rejections']}")
     # 2000 frames/s on top of the loop's 5000: about 80 % of a 1 Mbit/s bus
     assert flood > 3500 and on_bus > 0.9 * flood  # it was on the bus ...
     assert s["rejections"].get("UNKNOWN_ID", 0) == 0  # ... and never reached the dispatcher
     assert run.stats["faults"] == [] and s["cycles"] == 2000
-    # the rate: cycles run on their deadlines (few skipped); late feedback is counted, the
-    # loop goes on (timing is not asserted beyond that: the machine is shared)
-    assert s["overruns"] < 0.1 * s["cycles"] and s["bad_cycles"] < 0.5 * s["cycles"]
+    assert s["bad_cycles"] < 0.5 * s["cycles"]
 
 
 def test_sigterm_mid_run_zero_torque_exit_0_complete_mcap(tmp_path):
