@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import time
+from collections.abc import Iterable
 from typing import Any
 
 from ..config import PRESETS, Config, load_config
@@ -23,6 +26,39 @@ def load(args: argparse.Namespace) -> Config:
 def print_json(obj: Any) -> None:
     json.dump(obj, sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")
+
+
+class SignalStop:
+    """A stop request that a signal handler sets: a plain attribute, no lock.
+
+    threading's primitives must not be used in a signal handler (Python's `signal` docs):
+    `Event.set()` in a handler that runs while the main thread holds that Event's lock (in
+    `wait`, between waking and returning) waits for itself forever. That hung `smcd record`
+    on SIGINT once, beside a CPU hog. `wait` here polls instead of holding a lock."""
+
+    POLL_S = 0.01
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def set(self, signum: int = signal.SIGTERM) -> None:
+        self.signum = signum
+
+    def is_set(self) -> bool:
+        return self.signum is not None
+
+    def wait(self, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while self.signum is None:
+            left = end - time.monotonic()
+            if left <= 0:
+                return False
+            time.sleep(min(left, self.POLL_S))
+        return True
+
+    def install(self, signums: Iterable[int]) -> dict[int, Any]:
+        """Make each signal in `signums` set this stop; returns the handlers it replaced."""
+        return {s: signal.signal(s, lambda signum, _frame: self.set(signum)) for s in signums}
 
 
 class Progress:

@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import threading
 from typing import Any
 
-from .common import add_config_args, load
+from .common import SignalStop, add_config_args, load
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -67,12 +66,8 @@ def run(args: argparse.Namespace) -> int:
     live = None
     if args.live:
         live, truth = _live_truth(cfg, args.live, args.truth)
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    stop = SignalStop()  # the emulator's loop only asks stop.is_set()
+    old = stop.install((signal.SIGTERM, signal.SIGINT))
 
     def ready(desc: str, endpoint: object) -> None:
         print(f"emulator ready: {desc} ({cfg.emulator.mode}, profile {cfg.bus.profile})",

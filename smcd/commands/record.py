@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
-from .common import add_config_args, load
+from .common import SignalStop, add_config_args, load
 
 INTERFACES = ("socketcan", "socketcand", "slcan", "serial", "virtual")
 
@@ -84,7 +84,8 @@ class RecordSummary:
         return text
 
 
-def record(cfg: Any, output: Path, *, stop: threading.Event, duration: float | None = None,
+def record(cfg: Any, output: Path, *, stop: threading.Event | SignalStop,
+           duration: float | None = None,
            config_text: str = "", config_name: str = "defaults", preset: str | None = None,
            bus: Any = None, on_start: Any = None) -> RecordSummary:
     """Record until `stop` is set, `duration` passes or the receiver dies.
@@ -198,12 +199,8 @@ def run(args: argparse.Namespace) -> int:
         except OSError as err:
             raise ConfigError("--config", f"cannot read {args.config}: {err.strerror}") from err
         name = os.path.basename(args.config)
-    stop = threading.Event()
-
-    def on_signal(signum: int, _frame: Any) -> None:
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop = SignalStop()
+    old = stop.install((signal.SIGINT, signal.SIGTERM))
     try:
         summary = record(cfg, out, stop=stop, duration=args.duration, config_text=text,
                          config_name=name, preset=args.preset,

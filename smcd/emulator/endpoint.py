@@ -18,7 +18,7 @@ import selectors
 import threading
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from ..config.schema import Config
 from ..errors import ConfigError
@@ -78,10 +78,17 @@ def _emulator(cfg: Config, send: Callable[[Frame], object], faults: Iterable[Fau
     return Emulator(cfg, send, faults=faults, truth=truth)
 
 
+class Stop(Protocol):
+    """What the emulator's loop asks of its stop: a `threading.Event`, or a flag that a signal
+    handler sets (`smcd emulate`: no lock in a handler)."""
+
+    def is_set(self) -> bool: ...
+
+
 def run_emulator(cfg: Config, *, interface: str | None = None, channel: str | None = None,
                  serve: str | None = None, faults: Iterable[FaultSpec | str] = (),
                  truth: str | Path | TruthLog | None = None,
-                 stop: threading.Event | None = None,
+                 stop: Stop | None = None,
                  ready: Callable[[str, Any], None] | None = None) -> dict[str, Any]:
     """Serve the emulated arm on `interface` until `stop` is set; returns the summary.
 
@@ -136,7 +143,7 @@ def _finish(em: Emulator) -> dict[str, Any]:
 
 def _run_fd(cfg: Config, interface: str, channels: tuple[str, ...], serve: str | None,
             faults: Iterable[FaultSpec | str], truth: str | Path | TruthLog | None,
-            stop: threading.Event, ready: Callable[[str, Any], None] | None) -> dict[str, Any]:
+            stop: Stop, ready: Callable[[str, Any], None] | None) -> dict[str, Any]:
     if interface == "socketcand":
         where = "--serve" if serve else "emulator.serve"
         text = serve or cfg.emulator.serve or f"{cfg.bus.host}:{cfg.bus.port}"
@@ -186,7 +193,7 @@ def _run_fd(cfg: Config, interface: str, channels: tuple[str, ...], serve: str |
 
 def _run_bus(cfg: Config, interface: str, channels: tuple[str, ...],
              faults: Iterable[FaultSpec | str], truth: str | Path | TruthLog | None,
-             stop: threading.Event, ready: Callable[[str, Any], None] | None
+             stop: Stop, ready: Callable[[str, Any], None] | None
              ) -> dict[str, Any]:
     from ..bus import open_buses
     from ..config import factory

@@ -68,6 +68,11 @@ def test_sigkilled_daemon_drive_watchdog_zeros_torque(tmp_path, profile):
 
     base = {} if profile == "smcd" else yaml.safe_load(MIT_EXAMPLE.read_text())
     cfg = deep_merge(deep_merge(base, REALTIME), {"emulator": {"drive_watchdog_ms": wd_ms}})
+    if profile == "mit":
+        # an MIT reply names no cycle, so replies the loaded host delivers in a burst can
+        # read as a jump: once 15 mrad "in 1 period" (FEEDBACK_IMPLAUSIBLE at 0.14 s, before
+        # the kill). The daemon's plausibility check is not what this test is about
+        cfg = deep_merge(cfg, {"daemon": {"feedback_jump_rad": None}})
     run = run_hil(tmp_path, overrides=cfg, mode="realtime", duration=None, recorder=False,
                   truth=True, action=kill, daemon_ok=(-signal.SIGKILL,))
     truth = np.load(tmp_path / "truth.npz")
