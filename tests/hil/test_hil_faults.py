@@ -178,10 +178,10 @@ def test_rogue_node_spoofing_feedback_rejected(tmp_path, latch):
 
 def test_flood_of_unrelated_ids_filtered_before_the_dispatcher(tmp_path):
     """Lockstep: the flood is emitted on the plant clock (2000 frames per scenario second),
-    so every run sees the same flood whatever the host does. In realtime beside a CPU hog
-    the emulator (flooding the bus and serving three socketcand clients) stalled 70 ms and
-    the daemon read its answers late for 50 cycles in a row while the bus recording had them
-    on time: that measures the machine, not the filter (docs/hil.md, Measured)."""
+    so every run sees the same flood whatever the host does. In realtime beside a CPU hog it
+    failed twice in a soak: the daemon read the emulator's answers late for 50 cycles in a
+    row while the bus recording had them on time, and the emulator stalled 70 ms and its
+    drives' watchdog tripped. That measures the machine, not the filter (docs/hil.md)."""
     run = run_hil(tmp_path, overrides=LOCKSTEP, faults=("flood:2000",), duration=2.0,
                   daemon_ok=(0,))
     s = run.stats["stats"]

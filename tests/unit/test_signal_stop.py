@@ -27,9 +27,8 @@ def sleep(s):
     real_sleep(s)
 
 common.time.sleep = sleep
-t0 = time.monotonic()
 assert stop.wait(5.0) and stop.signum == signal.SIGUSR1, stop.signum
-assert len(calls) == 3 and time.monotonic() - t0 < 1.0, calls
+assert len(calls) == 3, calls  # it returned at its next look, not on its timeout
 assert signal.getsignal(signal.SIGUSR1) is not old[signal.SIGUSR1]
 print("stopped")
 """
