@@ -173,14 +173,11 @@ class CanBus:
             self.on_bus_error(kind, self.name)
 
     # -- receive -------------------------------------------------------------------------
-    def poll(self, timeout: float, received: Callable[[], None] | None = None) -> bool:
-        """Receive and dispatch at most one message; False if none came within `timeout`.
-        `received` runs when one came, before it is dispatched."""
+    def poll(self, timeout: float) -> bool:
+        """Receive and dispatch at most one message; False if none came within `timeout`."""
         msg = self.bus.recv(timeout)
         if msg is None:
             return False
-        if received is not None:
-            received()
         self.notify(msg)
         return True
 
@@ -311,7 +308,7 @@ class BusSet:
             self._readers.append(t)
             t.start()
 
-    def poll(self, timeout: float, received: Callable[[], None] | None = None) -> bool:
+    def poll(self, timeout: float) -> bool:
         """Dispatch at most one received message (from any bus); False if none came within
         `timeout`. Raises the reader's error once a reader died."""
         self._start_readers()
@@ -322,8 +319,6 @@ class BusSet:
             if self.receiver_error is not None:
                 raise self.receiver_error from None
             return False
-        if received is not None:
-            received()
         self.parts[k].notify(msg)
         return True
 

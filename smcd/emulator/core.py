@@ -140,7 +140,7 @@ class Emulator:
         self.stats: dict[str, int] = {"rx": 0, "tx": 0, "syncs": 0, "advances": 0,
                                       "feedback": 0, "watchdog_trips": 0, "encode_errors": 0,
                                       "handler_errors": 0, "sync_repeats": 0, "stalls": 0}
-        self.stall_max_s = 0.0
+        self.stall_max_s = self._stall = 0.0  # the longest stall, the last one [s]
         self.rejected: dict[str, int] = {}
         self.applied = (0.0,) * n  # torque applied during the last advance
         self._timed_specs = (*self.faults.by_kind["drive-fault"],
@@ -439,18 +439,20 @@ class Emulator:
             d = min(d, self.clock() + self.period)
         return d
 
-    def stalled(self, seconds: float) -> None:
+    def stalled(self, seconds: float, *, continued: bool = False) -> None:
         """The endpoint woke `seconds` after its deadline: this process did not run, and the
         commands the controller sent meanwhile wait unread in the socket. The drives'
         watchdogs are extended by the stall (plant time in realtime, the wall-clock backstop,
-        a stack's own), so the emulator's own stall is never charged to the controller."""
+        a stack's own), so the emulator's own stall is never charged to the controller.
+        `continued`: `seconds` more of the stall told last (one stall, counted once)."""
         if seconds <= 0.0:
             return
-        self.stats["stalls"] += 1
-        if seconds > self.stall_max_s:
-            self.stall_max_s = seconds
+        self._stall = self._stall + seconds if continued else seconds
+        self.stats["stalls"] += not continued
+        if self._stall > self.stall_max_s:
+            self.stall_max_s = self._stall
             log.info("emulator stalled %.1f ms (its own wake-up); the drive watchdogs wait "
-                     "as long", seconds * 1e3)
+                     "as long", self._stall * 1e3)
         for d in self.drives:
             d.grace_wall += seconds
             if not self.lockstep:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import array
 import dataclasses
-import functools
 import logging
 import math
 import selectors
@@ -61,12 +60,26 @@ class WakeLateness:
                 "max_us": round(float(xs[-1]), 1)}
 
 
-def _stalled(em: Emulator, clock: Callable[[], float], deadline: float) -> None:
-    """Woken more than STALL_S after `deadline`: this process stalled; the emulator's drive
-    watchdogs wait as long (`Emulator.stalled`)."""
-    late = clock() - deadline
-    if late > STALL_S and math.isfinite(deadline):
-        em.stalled(late)
+class Stalls:
+    """Tells the emulator its own stalls (`Emulator.stalled`: its drives' watchdogs wait as
+    long): a pass of the endpoint loop that runs more than STALL_S after its deadline. Checked
+    before each frame the pass handles (the host can stall the process between two frames,
+    and a frame catches the realtime plant up to the wall clock) and before its periodic
+    work, so the drives hear of a stall before the plant time it took; a stall is told once,
+    what a later check in the pass adds to it as its continuation."""
+
+    def __init__(self, em: Emulator, clock: Callable[[], float]) -> None:
+        self.em, self.clock = em, clock
+        self.deadline, self.told = math.inf, 0.0
+
+    def start(self, deadline: float) -> None:
+        self.deadline, self.told = deadline, 0.0
+
+    def check(self) -> None:
+        late = self.clock() - self.deadline
+        if late > STALL_S and late > self.told and math.isfinite(self.deadline):
+            self.em.stalled(late - self.told, continued=self.told > 0.0)
+            self.told = late
 
 
 def _emulator(cfg: Config, send: Callable[[Frame], object], faults: Iterable[FaultSpec | str],
@@ -159,9 +172,12 @@ def _run_fd(cfg: Config, interface: str, channels: tuple[str, ...], serve: str |
     sel = selectors.DefaultSelector()
     try:
         em = _emulator(cfg, lambda f: ep.send(f), faults, truth)
+        clock = em.clock
+        wake, stalls = WakeLateness(), Stalls(em, clock)
 
         def from_client(frame: Frame, origin: object) -> None:
             ep.send(frame, origin)  # the other clients see it, as on a real bus
+            stalls.check()
             try:
                 em.on_frame(frame)
             except Exception:  # survive one bad frame, as smcd.bus does for its handlers
@@ -172,16 +188,15 @@ def _run_fd(cfg: Config, interface: str, channels: tuple[str, ...], serve: str |
         ep.register(sel)
         if ready is not None:
             ready(ep.describe(), ep)
-        clock = em.clock
-        wake = WakeLateness()
         while not stop.is_set():
             now = clock()
             deadline = em.next_deadline()
             timeout = min(max(0.0, deadline - now), MAX_SLEEP)
+            stalls.start(deadline)
             events = sel.select(timeout)
-            _stalled(em, clock, deadline)  # before the frames that waited are read
             for key, mask in events:
-                key.data(mask)
+                key.data(mask)  # from_client checks for a stall before each frame
+            stalls.check()
             now = clock()
             wake.woke(deadline, timeout, now)
             em.tick(now)
@@ -208,19 +223,24 @@ def _run_bus(cfg: Config, interface: str, channels: tuple[str, ...],
     channel = ", ".join(channels)
     try:
         em = _emulator(cfg, bus.send, faults, truth)
-        bus.subscribe(None, em.on_frame)
+        clock = em.clock
+        wake, stalls = WakeLateness(), Stalls(em, clock)
+
+        def from_bus(frame: Frame, t: float | None = None) -> None:
+            stalls.check()
+            em.on_frame(frame, t)
+
+        bus.subscribe(None, from_bus)
         if ready is not None:
             ready(f"{interface} {channel}", bus)
-        clock = em.clock
-        wake = WakeLateness()
         while not stop.is_set():
             deadline = em.next_deadline()
             first = min(max(0.0, deadline - clock()), MAX_SLEEP)
-            # drain what is there, then do the periodic work; a late wake is a stall of
-            # this process, told to the emulator before the frames that waited
-            if bus.poll(first, functools.partial(_stalled, em, clock, deadline)):
+            stalls.start(deadline)
+            if bus.poll(first):  # drain what is there, then do the periodic work
                 while bus.poll(0.0):
                     pass
+            stalls.check()
             now = clock()
             wake.woke(deadline, first, now)
             em.tick(now)

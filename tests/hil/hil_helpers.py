@@ -9,6 +9,7 @@ import re
 import signal
 import subprocess
 import sys
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,12 @@ LOCKSTEP = {"daemon": {"lockstep_wait_s": 0.02}, "emulator": {"wall_watchdog_ms"
 # (docs/daemon.md), so a CPU-heavy process beside the suite does not starve them; where the
 # priority is refused (no CAP_SYS_NICE) both log it and run at the normal priority.
 RT_PRIORITY = 50
+# The emulator is the test's equipment: a realtime run in which it measured a stall of its
+# own this long (`stall_max_ms`: its loop ran that long after a deadline) tested the host's
+# scheduling, not the daemon. This machine is a VM whose vCPUs the hypervisor takes at times
+# (steal time): in a soak the emulator stalled 384 ms while the daemon ran on, every cycle
+# on time, and faulted FEEDBACK_TIMEOUT at 400 ms, as it should. run_hil repeats such a run.
+HOST_STALL_MS = 100.0
 REALTIME = {"daemon": {"max_bad_cycles": 500, "feedback_timeout_ms": 400.0,
                        "sched_priority": RT_PRIORITY},
             "emulator": {"sched_priority": RT_PRIORITY, "drive_watchdog_ms": 250.0}}
@@ -75,13 +82,33 @@ def emulator_summary(stdout: str) -> dict[str, Any] | None:
     return json.loads(stdout[start:]) if start >= 0 else None
 
 
-def run_hil(workdir: Path, *, overrides: dict | None = None, mode: str = "lockstep",
-            faults: tuple[str, ...] = (), duration: float | None = 1.0,
-            recorder: bool = True, truth: bool = False, interface: str = "socketcand",
-            channel: str | None = None, action: Any = None, daemon_ok=(0, 4),
-            timeout: float = 90.0, seed: int | None = None) -> Run:
+def run_hil(workdir: Path, *, mode: str = "lockstep", daemon_ok=(0, 4), **kw: Any) -> Run:
     """Start emulator, recorder, daemon; wait for the daemon (or do `action(hil)` once it is
-    READY, e.g. signal it); stop the rest; read everything back."""
+    READY, e.g. signal it); stop the rest; read everything back (`_run_once`).
+
+    A realtime run in which the emulator measured a stall of its own of HOST_STALL_MS or more
+    is run once more (in workdir/again), and the stall is reported as a warning; a second
+    such run fails the test, naming both stalls."""
+    run = _run_once(workdir, mode=mode, **kw)
+    stall = (run.emulator or {}).get("stall_max_ms", 0.0)
+    if mode == "realtime" and stall >= HOST_STALL_MS:
+        warnings.warn(f"the host stalled the emulator {stall:.0f} ms (its own wake-up, "
+                      f"beside a daemon that ran on): the run is repeated", stacklevel=2)
+        (workdir / "again").mkdir()
+        run = _run_once(workdir / "again", mode=mode, **kw)
+        again = (run.emulator or {}).get("stall_max_ms", 0.0)
+        assert again < HOST_STALL_MS, (f"the host stalled the emulator {stall:.0f} ms, then "
+                                       f"{again:.0f} ms in the repeated run")
+    if daemon_ok is not None:
+        assert run.codes["daemon"] in daemon_ok, run.daemon_stderr[-2000:]
+    return run
+
+
+def _run_once(workdir: Path, *, overrides: dict | None = None, mode: str = "lockstep",
+              faults: tuple[str, ...] = (), duration: float | None = 1.0,
+              recorder: bool = True, truth: bool = False, interface: str = "socketcand",
+              channel: str | None = None, action: Any = None, timeout: float = 90.0,
+              seed: int | None = None) -> Run:
     with Hil(workdir, overrides=overrides or {}, interface=interface, channel=channel) as hil:
         hil.start_emulator(mode=mode, faults=faults, seed=seed,
                            truth=(workdir / "truth.npz") if truth else None)
@@ -104,8 +131,6 @@ def run_hil(workdir: Path, *, overrides: dict | None = None, mode: str = "lockst
     assert codes["emulator"] == 0, (workdir / "emulator.stderr").read_text()[-2000:]
     if recorder:
         assert codes["recorder"] == 0, (workdir / "recorder.stderr").read_text()[-2000:]
-    if daemon_ok is not None:
-        assert codes["daemon"] in daemon_ok, (workdir / "daemon.stderr").read_text()[-2000:]
     rec = workdir / "daemon.mcap"
     return Run(workdir, codes, stats, emu,
                read_recording(rec) if rec.exists() else None,

@@ -1,5 +1,5 @@
 """smcd.hil and smcd demo when a child fails: the failure is reported with the child's stderr
-tail, the other children are stopped, nothing is left running."""
+tail, the other children are stopped, nothing is left running; and a run the host stalled."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import sys
 import time
 
 import pytest
+from hil_helpers import HOST_STALL_MS, REALTIME, emulator_summary, run_hil
 
 from smcd.hil import ChildFailed, Hil
 
@@ -55,3 +56,30 @@ def test_demo_bad_config_exits_2_before_starting_anything(tmp_path):
     assert p.stderr.strip().splitlines() == [
         "error: daemon.max_bad_cycles: 0 is out of range; allowed [1, inf)"]
     assert not (tmp_path / "demo").exists()
+
+
+def test_an_emulator_the_host_stalled_measures_it_and_the_run_is_repeated(tmp_path):
+    """SIGSTOP holds the emulator as a host that takes its CPU would, longer than its drives'
+    command watchdog: it tells its own stall (`stall_max_ms`) and the watchdogs wait as long,
+    and run_hil repeats the realtime run with a warning; the repeat is the run judged."""
+    hold_s = 0.3
+    assert hold_s > REALTIME["emulator"]["drive_watchdog_ms"] / 1e3 > HOST_STALL_MS / 1e3
+    held = []
+
+    def hold_once(hil):
+        if not held:
+            time.sleep(0.3)
+            emulator = hil.children["emulator"]
+            emulator.send_signal(signal.SIGSTOP)
+            time.sleep(hold_s)
+            emulator.send_signal(signal.SIGCONT)
+        held.append(hil.workdir)
+
+    with pytest.warns(UserWarning, match=r"the host stalled the emulator \d+ ms"):
+        run = run_hil(tmp_path, overrides=REALTIME, mode="realtime", duration=1.0,
+                      recorder=False, action=hold_once, daemon_ok=(0,))
+    first = emulator_summary((tmp_path / "emulator.stdout").read_text())
+    assert first is not None and first["stall_max_ms"] >= 0.95 * hold_s * 1e3, first
+    assert first["watchdog_trips"] == 0, first
+    assert run.workdir == tmp_path / "again" and len(held) == 2
+    assert run.emulator["stall_max_ms"] < HOST_STALL_MS and run.stats["fault"] is None

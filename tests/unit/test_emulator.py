@@ -244,6 +244,14 @@ def test_own_stall_is_not_charged_to_the_controller():
             assert r.em.applied == (1.0, 1.0)
         else:
             assert states == [DriveState.FAULT] * 2
+    # told in two parts (before and after the frames that waited): one stall, in full
+    em = Rig({"emulator": {"mode": "realtime"}}).em
+    em.stalled(0.010)
+    em.stalled(0.040, continued=True)
+    assert em.summary()["stalls"] == 1 and em.summary()["stall_max_ms"] == 50.0
+    em.stalled(0.030)
+    em.stalled(0.060, continued=True)
+    assert em.summary()["stalls"] == 2 and em.summary()["stall_max_ms"] == 90.0
     # a real silence after the stall still trips, 50 ms after the extended deadline
     r2 = Rig({"emulator": {"mode": "realtime", "drive_watchdog_ms": 50.0}})
     r2.arm()
