@@ -75,7 +75,7 @@ def test_sigkilled_daemon_drive_watchdog_zeros_torque(tmp_path, profile):
         cfg = deep_merge(cfg, {"daemon": {"feedback_jump_rad": None}})
     run = run_hil(tmp_path, overrides=cfg, mode="realtime", duration=None, recorder=False,
                   truth=True, action=kill, daemon_ok=(-signal.SIGKILL,))
-    truth = np.load(tmp_path / "truth.npz")
+    truth = np.load(run.workdir / "truth.npz")
     t, tau = truth["t"], truth["tau"]  # one row per plant advance: torque applied from t on
     h = run.cfg.plant.substep
     # the emulator's own account of each trip, in plant time: when, and its last command
@@ -84,7 +84,7 @@ def test_sigkilled_daemon_drive_watchdog_zeros_torque(tmp_path, profile):
              for j, at, last, grace in re.findall(
                  r"joint (\d) drive watchdog at plant time ([\d.]+) s: no valid torque command "
                  r"for [\d.]+ ms of plant time \(the last at ([\d.]+) s(?:, \+ ([\d.]+) ms of "
-                 r"the emulator's own stalls)?\)", (tmp_path / "emulator.stderr").read_text())}
+                 r"the emulator's own stalls)?\)", (run.workdir / "emulator.stderr").read_text())}
     assert sorted(trips) == [1, 2], trips
     for j in (0, 1):
         at, last = trips[j + 1]
