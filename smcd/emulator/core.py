@@ -449,10 +449,7 @@ class Emulator:
             return
         self._stall = self._stall + seconds if continued else seconds
         self.stats["stalls"] += not continued
-        if self._stall > self.stall_max_s:
-            self.stall_max_s = self._stall
-            log.info("emulator stalled %.1f ms (its own wake-up); the drive watchdogs wait "
-                     "as long", self._stall * 1e3)
+        self.stall_max_s = max(self.stall_max_s, self._stall)
         for d in self.drives:
             d.grace_wall += seconds
             if not self.lockstep:

@@ -73,6 +73,10 @@ class Stalls:
         self.deadline, self.told = math.inf, 0.0
 
     def start(self, deadline: float) -> None:
+        """A new pass; the last pass's stall is logged if it is the longest yet."""
+        if self.told and self.told >= self.em.stall_max_s - 1e-6:
+            log.info("emulator stalled %.1f ms (its own wake-up); the drive watchdogs waited "
+                     "as long", self.told * 1e3)
         self.deadline, self.told = deadline, 0.0
 
     def check(self) -> None:

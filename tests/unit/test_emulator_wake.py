@@ -3,8 +3,13 @@ counted, a sleep capped at MAX_SLEEP (no deadline near) is not, and the summary 
 
 from __future__ import annotations
 
+import logging
 import math
 
+import pytest
+
+from smcd.config import load_config
+from smcd.emulator import Emulator
 from smcd.emulator.endpoint import MAX_SLEEP, Stalls, WakeLateness
 
 
@@ -22,34 +27,35 @@ def test_counts_only_deadlines_that_had_come():
     assert abs(s["max_us"] - 100) < 0.5
 
 
-class Told:
-    def __init__(self) -> None:
-        self.calls: list[tuple[float, bool]] = []
-
-    def stalled(self, seconds: float, *, continued: bool = False) -> None:
-        self.calls.append((round(seconds, 6), continued))
-
-
-def test_a_stall_while_the_frames_are_handled_is_told_in_full_once():
+def test_a_stall_while_the_frames_are_handled_is_told_in_full_once(caplog):
     """The host can stall the emulator after it woke on time, while it handles the frames
-    that came (a soak run: woken 384 ms late, no stall told): the check after the frames
-    tells it, and a stall seen by both checks is one stall, its second part a continuation."""
-    em, t = Told(), [10.0]
-    s = Stalls(em, lambda: t[0])  # type: ignore[arg-type]
+    that came (a soak run: woken 384 ms late, no stall told): the check before the next frame
+    or the periodic work tells it; the checks of one pass tell one stall, logged once, when
+    the next pass starts, if it is the longest yet."""
+    t = [10.0]
+    em = Emulator(load_config(), [].append, clock=lambda: t[0])
+    s = Stalls(em, em.clock)
+    caplog.set_level(logging.INFO, logger="smcd.emulator")
     s.start(10.0)
     t[0] = 10.001
     s.check()  # woken 1 ms late: not a stall
+    assert em.summary()["stalls"] == 0
     t[0] = 10.384
-    s.check()  # after the frames
-    assert em.calls == [(0.384, False)]
+    s.check()  # after a frame
+    assert em.summary()["stalls"] == 1 and em.summary()["stall_max_ms"] == 384.0
     s.start(11.0)
     t[0] = 11.010
     s.check()
-    t[0] = 11.050
-    s.check()
-    s.check()  # nothing more: told once
-    assert em.calls[1:] == [(0.010, False), (0.040, True)]
+    for _ in range(100):  # a backlog of frames, each checked: the stall goes on
+        t[0] += 0.0049
+        s.check()
+    s.check()  # no time passed: nothing more
+    summary = em.summary()
+    assert summary["stalls"] == 2 and summary["stall_max_ms"] == pytest.approx(500.0)
     s.start(math.inf)  # nothing scheduled: no deadline to be late for
     t[0] = 100.0
     s.check()
-    assert len(em.calls) == 3
+    assert em.summary()["stalls"] == 2
+    stalls = [r.getMessage() for r in caplog.records if "emulator stalled" in r.getMessage()]
+    assert stalls == [f"emulator stalled {ms} ms (its own wake-up); the drive watchdogs "
+                      "waited as long" for ms in ("384.0", "500.0")]
