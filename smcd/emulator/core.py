@@ -440,7 +440,7 @@ class Emulator:
         return d
 
     def stalled(self, seconds: float, *, continued: bool = False) -> None:
-        """The endpoint woke `seconds` after its deadline: this process did not run, and the
+        """The endpoint ran `seconds` after its deadline: this process did not run, and the
         commands the controller sent meanwhile wait unread in the socket. The drives'
         watchdogs are extended by the stall (plant time in realtime, the wall-clock backstop,
         a stack's own), so the emulator's own stall is never charged to the controller.

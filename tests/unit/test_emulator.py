@@ -244,7 +244,7 @@ def test_own_stall_is_not_charged_to_the_controller():
             assert r.em.applied == (1.0, 1.0)
         else:
             assert states == [DriveState.FAULT] * 2
-    # told in two parts (before and after the frames that waited): one stall, in full
+    # told in parts (the checks before each frame of one pass): one stall, in full
     em = Rig({"emulator": {"mode": "realtime"}}).em
     em.stalled(0.010)
     em.stalled(0.040, continued=True)
